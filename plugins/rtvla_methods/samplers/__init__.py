@@ -1,0 +1,1 @@
+"""Flow samplers (`rtvla.samplers`)."""

@@ -1,0 +1,1 @@
+"""Execution strategies (`rtvla.strategies`)."""

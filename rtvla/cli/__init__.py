@@ -1,0 +1,1 @@
+"""The `rtvla` command line: one module per subcommand."""

@@ -1,0 +1,87 @@
+"""`rtvla run CONFIG`: run the agent and print a summary."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rtvla import logs
+from rtvla.cli.common import ConfigError, add_config_args, fail, load
+from rtvla.interfaces.base import ParamsError
+from rtvla.plugins.registry import PluginError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="run the agent")
+    add_config_args(p)
+    p.add_argument("--clock", choices=["real", "virtual"], help="override clock.kind")
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="override duration_s")
+    p.add_argument("--episodes", type=int, metavar="N", help="override episodes")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run directory (default runs/...)")
+    p.add_argument("--log-format", choices=["console", "json"], help="override log.format")
+    p.add_argument("--no-status", action="store_true", help="do not start the status server")
+    p.add_argument("--status-port", type=int, help="override status.port (0: any free port)")
+    p.set_defaults(handler=handle)
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    extra = []
+    if args.clock:
+        extra.append(f"clock.kind={args.clock}")
+    if args.duration is not None:
+        extra.append(f"duration_s={args.duration}")
+    if args.episodes is not None:
+        extra.append(f"episodes={args.episodes}")
+    if args.log_format:
+        extra.append(f"log.format={args.log_format}")
+    if args.no_status:
+        extra.append("status.enabled=false")
+    if args.status_port is not None:
+        extra.append(f"status.port={args.status_port}")
+    return extra
+
+
+def format_summary(s: dict) -> str:
+    def ms(d: dict, key: str) -> str:
+        v = d.get(key)
+        return "-" if v is None else f"{v:.2f}"
+
+    lines = [
+        f"run {s['name']}: {s['clock']} clock, {s['clock_time_s']:.2f} s, "
+        f"strategy {s['strategy']}, robot {s['robot']}, policy {s['policy']} "
+        f"({s['runner']}), stopped: {s['stop_reason']}",
+        f"  ticks published {s['ticks_published']}, holds {s['holds']}, missed {s['missed_ticks']}",
+        "  publish lateness ms: p50 {} p99 {} max {}".format(
+            ms(s["publish_lateness_ms"], "p50"),
+            ms(s["publish_lateness_ms"], "p99"),
+            ms(s["publish_lateness_ms"], "max"),
+        ),
+        "  inference latency ms: p50 {} p99 {}, chunks {}, errors {}".format(
+            ms(s["inference_latency_ms"], "p50"),
+            ms(s["inference_latency_ms"], "p99"),
+            s["chunks_received"],
+            s["errors"],
+        ),
+    ]
+    if s["episode_results"]:
+        lines.append(f"  episodes {s['episodes']}, success {s['successes']}/{s['episodes']}")
+    if s["run_dir"]:
+        lines.append(f"  trace: {s['run_dir']}")
+    return "\n".join(lines)
+
+
+def handle(args: argparse.Namespace) -> int:
+    try:
+        config = load(args, _overrides(args))
+    except ConfigError as exc:
+        return fail(str(exc))
+    logs.configure(config.log.format, config.log.level)
+    from rtvla.runtime.agent import Agent, StartupError
+
+    try:
+        agent = Agent(config, run_dir=args.out)
+    except (StartupError, PluginError, ParamsError, ValueError) as exc:
+        return fail(str(exc))
+    result = agent.run()
+    print(format_summary(result.summary))
+    return 1 if result.stop_reason == "error" else 0

@@ -1,0 +1,100 @@
+"""The schema of a run config. Unknown keys are errors everywhere."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class PluginRef(Strict):
+    """A plugin by entry-point name, with its own parameters (validated by the plugin)."""
+
+    name: str
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class LatencyModelConfig(Strict):
+    """How long model compute takes in virtual time.
+
+    fixed: `ms`; normal: N(ms, std_ms) truncated at min_ms; measured: the measured compute
+    time times `factor` (not reproducible across runs).
+    """
+
+    kind: Literal["fixed", "normal", "measured"] = "fixed"
+    ms: float = Field(61.6, ge=0)
+    std_ms: float = Field(0.0, ge=0)
+    min_ms: float = Field(0.0, ge=0)
+    factor: float = Field(1.0, gt=0)
+
+
+class ClockConfig(Strict):
+    kind: Literal["real", "virtual"] = "virtual"
+    model_latency: LatencyModelConfig = Field(default_factory=LatencyModelConfig)
+    start_delay_s: float = Field(0.2, ge=0, description="real clock: lead before tick 0")
+
+
+class RatesConfig(Strict):
+    observation_hz: float = Field(30.0, gt=0)
+    inference_hz: float | None = Field(None, gt=0, description="None: back-to-back")
+    publish_hz: float = Field(50.0, gt=0)
+
+
+class DelayEstimateConfig(Strict):
+    """How strategies estimate the inference delay d (ticks) from recent realized delays."""
+
+    statistic: Literal["max", "mean", "median", "p90", "last"] = "max"
+    window: int = Field(10, ge=1)
+    initial_ms: float = Field(100.0, ge=0)
+
+
+class ExecutorConfig(Strict):
+    """Where local model compute runs under the real clock (virtual time runs it inline)."""
+
+    kind: Literal["thread", "process"] = "thread"
+    torch_threads: int | None = Field(None, ge=1)
+    cpus: list[int] | None = Field(None, description="pin the compute worker to these CPUs")
+
+
+class TraceConfig(Strict):
+    enabled: bool = True
+    dir: str = "runs"
+
+
+class StatusConfig(Strict):
+    enabled: bool = True
+    host: str = "127.0.0.1"
+    port: int = Field(8765, ge=0, le=65535)
+
+
+class LogConfig(Strict):
+    format: Literal["console", "json"] = "console"
+    level: Literal["debug", "info", "warning", "error"] = "info"
+
+
+class RunConfig(Strict):
+    name: str = "run"
+    seed: int = 0
+    duration_s: float | None = Field(10.0, gt=0, description="None: until episodes end")
+    episodes: int | None = Field(None, ge=1)
+    clock: ClockConfig = Field(default_factory=ClockConfig)
+    rates: RatesConfig = Field(default_factory=RatesConfig)
+    robot: PluginRef
+    policy: PluginRef
+    strategy: PluginRef
+    sampler: PluginRef | None = None
+    delay: DelayEstimateConfig = Field(default_factory=DelayEstimateConfig)
+    executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
+    trace: TraceConfig = Field(default_factory=TraceConfig)
+    status: StatusConfig = Field(default_factory=StatusConfig)
+    log: LogConfig = Field(default_factory=LogConfig)
+
+    @model_validator(mode="after")
+    def _needs_an_end(self) -> RunConfig:
+        if self.duration_s is None and self.episodes is None and self.clock.kind == "virtual":
+            raise ValueError("a virtual run needs duration_s or episodes, or it never ends")
+        return self

@@ -1,0 +1,1 @@
+"""Flow-matching integration shared by every sampler."""

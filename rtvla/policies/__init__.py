@@ -1,0 +1,1 @@
+"""Policy backends shipped with rtvla (registered as `rtvla.policies` entry points)."""

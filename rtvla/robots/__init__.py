@@ -1,0 +1,1 @@
+"""Robot drivers shipped with rtvla (registered as `rtvla.robots` entry points)."""

@@ -1,0 +1,337 @@
+"""The agent: builds the components of a run and drives them on one event loop."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import datetime as _dt
+import signal
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import structlog
+
+from rtvla.clock import make_clock
+from rtvla.clock.base import Clock
+from rtvla.config.models import RunConfig
+from rtvla.interfaces.policy import PolicySpec
+from rtvla.interfaces.robot import RobotContext
+from rtvla.interfaces.strategy import StrategyContext
+from rtvla.runtime.buffer import ActionBuffer
+from rtvla.runtime.collector import Collector
+from rtvla.runtime.executor import (
+    BackendRecipe,
+    InlineRunner,
+    ProcessRunner,
+    RemoteRunner,
+    Runner,
+    ThreadRunner,
+)
+from rtvla.runtime.factory import build_policy, build_robot, build_strategy
+from rtvla.runtime.inference import InferenceLoop
+from rtvla.runtime.latency import DelayEstimator, ModelLatency
+from rtvla.runtime.publisher import Publisher
+from rtvla.runtime.stats import EpisodeResult, RunStats
+from rtvla.runtime.ticks import TickGrid
+from rtvla.trace.writer import TraceWriter
+
+log = structlog.get_logger("rtvla.agent")
+
+TIME_EPS = 1e-9  # asyncio's clock resolution: timers may fire this much early
+
+
+class StartupError(RuntimeError):
+    """The run cannot start (e.g. a strategy needs a feature the backend lacks)."""
+
+
+@dataclass
+class RunResult:
+    run_dir: Path | None
+    summary: dict
+    stop_reason: str
+
+
+def default_run_dir(config: RunConfig) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    return Path(config.trace.dir) / f"{stamp}-{config.name}"
+
+
+class Agent:
+    """One run: a robot, a policy backend, a strategy and the four coroutines."""
+
+    def __init__(
+        self,
+        config: RunConfig,
+        run_dir: Path | None = None,
+        clock: Clock | None = None,
+        status_port_file: Path | None = None,
+    ) -> None:
+        self.config = config
+        self.clock = clock or make_clock(config.clock.kind)
+        self.stats = RunStats()
+        if config.trace.enabled:
+            self.run_dir: Path | None = run_dir or default_run_dir(config)
+        else:
+            self.run_dir = None
+        self.trace = TraceWriter(self.run_dir, self.clock.now)
+        self.rng = np.random.default_rng(config.seed)
+        self.status_port_file = status_port_file
+        self.status_url: str | None = None
+        self._stop: asyncio.Event | None = None  # created on the loop
+        self._stop_reason = "completed"
+        self._build()
+
+    # --- construction --------------------------------------------------------------------
+
+    def _build(self) -> None:
+        c = self.config
+        self.robot = build_robot(
+            c.robot.name, c.robot.params, RobotContext(self.clock, c.seed, self.stats.count)
+        )
+        spec = self.robot.spec
+        self.policy_spec = PolicySpec(
+            action_dim=spec.action_dim,
+            state_dim=spec.state_dim,
+            control_period=1.0 / c.rates.publish_hz,
+            cameras=spec.cameras,
+        )
+        sampler_name = c.sampler.name if c.sampler else None
+        sampler_params = c.sampler.params if c.sampler else None
+        self.backend = build_policy(
+            c.policy.name, c.policy.params, sampler_name, sampler_params, self.policy_spec
+        )
+        self.horizon = self.backend.horizon
+        self.grid = TickGrid(0.0, c.rates.publish_hz)  # re-anchored at start
+        self.buffer = ActionBuffer(spec.action_dim)
+        self.strategy = build_strategy(
+            c.strategy.name,
+            c.strategy.params,
+            StrategyContext(self.horizon, spec.action_dim, self.grid),
+        )
+        missing = self.strategy.requires - self.backend.features
+        if missing:
+            raise StartupError(
+                f"strategy {c.strategy.name!r} needs {sorted(missing)} from the policy backend, "
+                f"but {c.policy.name!r} offers {sorted(self.backend.features) or 'nothing'}"
+            )
+        if c.episodes is not None and not spec.has_tasks:
+            raise StartupError(
+                f"episodes={c.episodes} needs a robot with tasks; {c.robot.name!r} has none "
+                "(use duration_s)"
+            )
+        self.runner = self._make_runner(sampler_name, sampler_params)
+
+    def _make_runner(self, sampler_name: str | None, sampler_params: dict | None) -> Runner:
+        c = self.config
+        if self.backend.remote:
+            return RemoteRunner(self.backend)
+        if self.clock.kind == "virtual":
+            return InlineRunner(
+                self.backend, self.clock, ModelLatency(c.clock.model_latency, self.rng)
+            )
+        if c.executor.kind == "process":
+            recipe = BackendRecipe(
+                c.policy.name,
+                c.policy.params,
+                sampler_name,
+                sampler_params or {},
+                self.policy_spec,
+            )
+            return ProcessRunner(recipe, c.executor.torch_threads, c.executor.cpus)
+        return ThreadRunner(self.backend)
+
+    # --- running -------------------------------------------------------------------------
+
+    def resolved_config(self) -> dict:
+        return self.config.model_dump(mode="json")
+
+    def request_stop(self, reason: str) -> None:
+        if self._stop is not None and not self._stop.is_set():
+            self._stop_reason = reason
+            self._stop.set()
+
+    def run(self) -> RunResult:
+        """Run on the configured clock's own event loop (blocking)."""
+        return self.clock.run(self.arun)
+
+    async def arun(self) -> RunResult:
+        self._stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        installed = []
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, self.request_stop, f"signal:{sig.name}")
+                installed.append(sig)
+        status = None
+        try:
+            self.trace.write_config(self.resolved_config())
+            self.trace.event("start", clock=self.clock.kind, config=self.config.name)
+            if self.config.status.enabled:
+                from rtvla.status.server import StatusServer
+
+                status = StatusServer(self, self.config.status.host, self.config.status.port)
+                self.status_url = await status.start()
+                if self.status_port_file is not None:
+                    self.status_port_file.write_text(self.status_url)
+                self.trace.event("status_server", url=self.status_url)
+                log.info("status server", url=self.status_url)
+            await self.robot.start()
+            await self.runner.start()
+            await self._run_episodes()
+        except Exception as exc:
+            self.stats.errors += 1
+            self._stop_reason = "error"
+            self.trace.event("error", source="agent", error=repr(exc))
+            log.error("run failed", error=repr(exc))
+            raise
+        finally:
+            with contextlib.suppress(Exception):
+                await self.robot.stop()
+            self.runner.close()
+            if status is not None:
+                await status.stop()
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+            summary = self.summary()
+            self.trace.event("stop", reason=self._stop_reason)
+            self.trace.write_summary(summary)
+            self.trace.close()
+        return RunResult(self.run_dir, summary, self._stop_reason)
+
+    async def _run_episodes(self) -> None:
+        c = self.config
+        start = self.clock.now() + (c.clock.start_delay_s if self.clock.kind == "real" else 0.0)
+        self.grid = TickGrid(start, c.rates.publish_hz)
+        self.strategy.ctx = StrategyContext(self.horizon, self.robot.spec.action_dim, self.grid)
+        deadline = None if c.duration_s is None else start + c.duration_s
+        episode = 0
+        while not self._stop.is_set():
+            if c.episodes is not None and episode >= c.episodes:
+                self._stop_reason = "episodes"
+                break
+            if deadline is not None and self.clock.now() >= deadline - TIME_EPS:
+                self._stop_reason = "duration"
+                break
+            await self._run_episode(episode, deadline)
+            episode += 1
+            if not self.robot.spec.has_tasks:
+                break
+
+    async def _run_episode(self, episode: int, deadline: float | None) -> None:
+        c = self.config
+        seed = c.seed + episode
+        prompt = await self.robot.reset(episode, seed)
+        self.trace.event("episode_start", episode=episode, seed=seed, prompt=prompt)
+        self.buffer.clear()
+        self.strategy.reset()
+        collector = Collector(
+            self.robot, self.clock, c.rates.observation_hz, self.trace, self.stats
+        )
+        collector.reset(episode)
+        publisher = Publisher(
+            clock=self.clock,
+            grid=self.grid,
+            buffer=self.buffer,
+            strategy=self.strategy,
+            robot=self.robot,
+            collector=collector,
+            trace=self.trace,
+            stats=self.stats,
+        )
+        publisher.reset(episode)
+        inference = InferenceLoop(
+            clock=self.clock,
+            grid=self.grid,
+            collector=collector,
+            strategy=self.strategy,
+            buffer=self.buffer,
+            runner=self.runner,
+            estimator=DelayEstimator(c.delay, c.rates.publish_hz),
+            rate_hz=c.rates.inference_hz,
+            horizon=self.horizon,
+            action_dim=self.robot.spec.action_dim,
+            seed=seed,
+            trace=self.trace,
+            stats=self.stats,
+        )
+        inference.reset(episode)
+        self.collector, self.publisher, self.inference = collector, publisher, inference
+        tasks = [
+            asyncio.create_task(collector.run(deadline), name="collector"),
+            asyncio.create_task(inference.run(), name="inference"),
+            asyncio.create_task(publisher.run(deadline), name="publisher"),
+        ]
+        end_reason = await self._supervise(tasks, deadline)
+        for task in tasks:
+            task.cancel()
+        results = await asyncio.gather(*tasks, return_exceptions=True)
+        for task, res in zip(tasks, results, strict=True):
+            if isinstance(res, Exception) and not isinstance(res, asyncio.CancelledError):
+                raise RuntimeError(f"{task.get_name()} failed: {res!r}") from res
+        status = self.robot.episode_status()
+        if status is not None:
+            result = EpisodeResult(
+                episode, seed, status.success, status.reward, status.elapsed_s, end_reason
+            )
+            self.stats.episodes.append(result)
+            self.trace.event("episode_end", **result.to_json())
+            log.info("episode", **result.to_json())
+
+    async def _supervise(self, tasks: list[asyncio.Task], deadline: float | None) -> str:
+        """Wait until the episode ends, the run's time is up, a stop is asked or a task dies."""
+        timer = self.clock.timer()
+        check = 1.0 / self.config.rates.observation_hz
+        try:
+            while True:
+                if self._stop.is_set():
+                    return self._stop_reason
+                now = self.clock.now()
+                # asyncio fires timers up to its clock resolution early; compare with it.
+                if deadline is not None and now >= deadline - TIME_EPS:
+                    self._stop_reason = "duration"
+                    return "duration"
+                for task in tasks:
+                    if task.done():
+                        if task.exception() is not None:
+                            self._stop_reason = "error"
+                            return "error"
+                        return "task_ended"
+                status = self.robot.episode_status()
+                if status is not None and status.done:
+                    return "success" if status.success else "time_limit"
+                wake = now + check
+                if deadline is not None:
+                    wake = min(wake, deadline)
+                stop_wait = asyncio.ensure_future(self._stop.wait())
+                sleep = asyncio.ensure_future(timer.wait_until(wake))
+                done, pending = await asyncio.wait(
+                    {stop_wait, sleep, *tasks}, return_when=asyncio.FIRST_COMPLETED
+                )
+                for p in (stop_wait, sleep):
+                    if not p.done():
+                        p.cancel()
+                        with contextlib.suppress(asyncio.CancelledError):
+                            await p
+        finally:
+            timer.close()
+
+    def summary(self) -> dict:
+        snap = self.stats.snapshot()
+        c = self.config
+        snap.update(
+            {
+                "name": c.name,
+                "clock": self.clock.kind,
+                "clock_time_s": self.clock.now() - self.grid.t0,
+                "strategy": c.strategy.name,
+                "sampler": c.sampler.name if c.sampler else None,
+                "robot": c.robot.name,
+                "policy": c.policy.name,
+                "runner": self.runner.name,
+                "stop_reason": self._stop_reason,
+                "episode_results": [e.to_json() for e in self.stats.episodes],
+                "run_dir": str(self.run_dir) if self.run_dir else None,
+            }
+        )
+        return snap

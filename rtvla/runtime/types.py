@@ -1,0 +1,132 @@
+"""Records that flow through the agent; each is also a trace line."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One snapshot of the robot, with the times a driver reports.
+
+    `stamp` is the time the observation represents as the driver reports it (the time chunks
+    are aligned to). `sensor_stamps` holds the reported stamp of each sensor, `true_times` the
+    true acquisition time of each sensor (simulation only, for analysis, never for control).
+    """
+
+    stamp: float
+    state: np.ndarray
+    images: dict[str, np.ndarray] = field(default_factory=dict)
+    prompt: str = ""
+    sensor_stamps: dict[str, float] = field(default_factory=dict)
+    true_times: dict[str, float] = field(default_factory=dict)
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+    seq: int = -1
+    received: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Contribution:
+    """One chunk's share in a buffered action: which chunk, which index, with what weight."""
+
+    chunk_id: int
+    index: int
+    weight: float
+
+    def to_json(self) -> dict:
+        return {"chunk": self.chunk_id, "index": self.index, "weight": self.weight}
+
+
+@dataclass(frozen=True)
+class BufferedAction:
+    """An action waiting in the buffer for its tick, with where it came from."""
+
+    tick: int
+    value: np.ndarray
+    provenance: tuple[Contribution, ...]
+
+
+@dataclass(frozen=True)
+class RequestPlan:
+    """What a strategy asks of the policy for one request.
+
+    `prefix` holds Y (H, D): the previous plan's actions at the new chunk's ticks, in robot
+    units, with `prefix_valid` marking the indices that hold one. `delay` is the estimated
+    inference delay d in ticks, `horizon` the execution horizon s. `future_state` replaces the
+    measured state (VLASH). `extra` carries strategy-specific fields to the backend.
+    """
+
+    delay: int
+    horizon: int
+    prefix: np.ndarray | None = None
+    prefix_valid: np.ndarray | None = None
+    future_state: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PolicyRequest:
+    """Everything a policy backend needs for one call; picklable for subprocess executors."""
+
+    request_id: int
+    state: np.ndarray
+    images: dict[str, np.ndarray]
+    prompt: str
+    plan: RequestPlan
+    noise_seed: int
+
+
+@dataclass(frozen=True)
+class PolicyReply:
+    """A chunk of actions in robot units (H, D) and the backend's timing in seconds."""
+
+    actions: np.ndarray
+    timing: dict[str, float] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """A predicted chunk placed on the tick axis.
+
+    `start_tick` (k0) is the first tick after the observation's stamp; `ready_tick` is the first
+    tick that had not been published when the chunk arrived; `delay` = ready_tick - start_tick.
+    """
+
+    chunk_id: int
+    request_id: int
+    obs_seq: int
+    obs_stamp: float
+    start_tick: int
+    ready_tick: int
+    actions: np.ndarray
+    plan: RequestPlan
+
+    @property
+    def delay(self) -> int:
+        return self.ready_tick - self.start_tick
+
+    @property
+    def horizon(self) -> int:
+        return int(self.actions.shape[0])
+
+    def tick_of(self, index: int) -> int:
+        return self.start_tick + index
+
+
+@dataclass(frozen=True)
+class PublishedAction:
+    """One command sent to the robot, with its timing and provenance."""
+
+    tick: int
+    due: float
+    published: float
+    value: np.ndarray
+    provenance: tuple[Contribution, ...]
+    hold: bool
+
+    @property
+    def lateness(self) -> float:
+        return self.published - self.due

@@ -1,0 +1,1 @@
+"""HTTP status endpoint: /healthz, /status (JSON), /metrics (Prometheus text)."""

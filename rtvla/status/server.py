@@ -1,0 +1,67 @@
+"""An aiohttp server on the agent's own loop: reading status never blocks publication."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from aiohttp import web
+
+from rtvla.status.metrics import prometheus_text
+
+if TYPE_CHECKING:
+    from rtvla.runtime.agent import Agent
+
+
+def status_document(agent: Agent) -> dict:
+    c = agent.config
+    snap = agent.stats.snapshot()
+    return {
+        "clock": agent.clock.kind,
+        "clock_time_s": agent.clock.now() - agent.grid.t0,
+        "strategy": c.strategy.name,
+        "sampler": c.sampler.name if c.sampler else None,
+        "robot": c.robot.name,
+        "policy": c.policy.name,
+        "runner": agent.runner.name,
+        "buffer_depth": len(agent.buffer),
+        **{k: v for k, v in snap.items() if k != "buffer_depth"},
+    }
+
+
+class StatusServer:
+    def __init__(self, agent: Agent, host: str, port: int) -> None:
+        self.agent = agent
+        self.host = host
+        self.port = port
+        self._runner: web.AppRunner | None = None
+
+    def app(self) -> web.Application:
+        app = web.Application()
+        app.router.add_get("/healthz", self._healthz)
+        app.router.add_get("/status", self._status)
+        app.router.add_get("/metrics", self._metrics)
+        return app
+
+    async def _healthz(self, request: web.Request) -> web.Response:
+        return web.Response(text="ok\n")
+
+    async def _status(self, request: web.Request) -> web.Response:
+        return web.json_response(status_document(self.agent))
+
+    async def _metrics(self, request: web.Request) -> web.Response:
+        text = prometheus_text(status_document(self.agent))
+        return web.Response(text=text, content_type="text/plain", charset="utf-8")
+
+    async def start(self) -> str:
+        self._runner = web.AppRunner(self.app(), access_log=None, handle_signals=False)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.host, self.port)
+        await site.start()
+        sockets = site._server.sockets if site._server is not None else []  # actual port
+        port = sockets[0].getsockname()[1] if sockets else self.port
+        return f"http://{self.host}:{port}"
+
+    async def stop(self) -> None:
+        if self._runner is not None:
+            await self._runner.cleanup()
+            self._runner = None

@@ -1,0 +1,143 @@
+"""Writes the run directory: resolved config, JSON-lines records, summary.
+
+Every line is written whole and flushed at once, so a run stopped by a signal leaves files
+whose every line parses.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+
+from rtvla.runtime.types import Chunk, Observation, PublishedAction
+
+TRACE_FILES = {
+    "observations": "observations.jsonl",
+    "requests": "requests.jsonl",
+    "chunks": "chunks.jsonl",
+    "actions": "actions.jsonl",
+    "events": "events.jsonl",
+}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+class TraceWriter:
+    """Trace records for one run. With `run_dir=None` it records nothing (trace disabled)."""
+
+    def __init__(self, run_dir: Path | None, clock_now=None) -> None:
+        self.run_dir = run_dir
+        self._files: dict[str, IO[str]] = {}
+        self._now = clock_now or (lambda: float("nan"))
+        if run_dir is not None:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            for kind, name in TRACE_FILES.items():
+                self._files[kind] = open(run_dir / name, "w", buffering=1)  # noqa: SIM115
+
+    @property
+    def enabled(self) -> bool:
+        return self.run_dir is not None
+
+    def write(self, kind: str, record: dict[str, Any]) -> None:
+        f = self._files.get(kind)
+        if f is None:
+            return
+        f.write(json.dumps(_plain(record), separators=(",", ":")) + "\n")
+        f.flush()
+
+    def write_config(self, resolved: dict[str, Any]) -> None:
+        if self.run_dir is not None:
+            (self.run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        if self.run_dir is not None:
+            tmp = self.run_dir / "summary.json.tmp"
+            tmp.write_text(json.dumps(_plain(summary), indent=2))
+            tmp.replace(self.run_dir / "summary.json")
+
+    def event(self, kind: str, **fields: Any) -> None:
+        self.write("events", {"t": self._now(), "event": kind, **fields})
+
+    def observation(self, obs: Observation, episode: int) -> None:
+        if not self.enabled:
+            return
+        self.write(
+            "observations",
+            {
+                "seq": obs.seq,
+                "episode": episode,
+                "stamp": obs.stamp,
+                "received": obs.received,
+                "state": obs.state,
+                "sensor_stamps": obs.sensor_stamps,
+                "true_times": obs.true_times,
+                "images": {k: list(v.shape) for k, v in obs.images.items()},
+                "extras": obs.extras,
+            },
+        )
+
+    def chunk(self, chunk: Chunk, episode: int) -> None:
+        if not self.enabled:
+            return
+        self.write(
+            "chunks",
+            {
+                "chunk": chunk.chunk_id,
+                "request": chunk.request_id,
+                "episode": episode,
+                "obs_seq": chunk.obs_seq,
+                "obs_stamp": chunk.obs_stamp,
+                "start_tick": chunk.start_tick,
+                "ready_tick": chunk.ready_tick,
+                "delay": chunk.delay,
+                "ticks": list(range(chunk.start_tick, chunk.start_tick + chunk.horizon)),
+                "actions": chunk.actions,
+            },
+        )
+
+    def action(self, action: PublishedAction, episode: int) -> None:
+        if not self.enabled:
+            return
+        self.write(
+            "actions",
+            {
+                "tick": action.tick,
+                "episode": episode,
+                "due": action.due,
+                "published": action.published,
+                "lateness": action.lateness,
+                "hold": action.hold,
+                "value": action.value,
+                "provenance": [c.to_json() for c in action.provenance],
+            },
+        )
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.flush()
+            f.close()
+        self._files.clear()
+
+
+def read_trace(run_dir: str | Path, kind: str) -> list[dict[str, Any]]:
+    """Read one record kind back; every line must parse."""
+    path = Path(run_dir) / TRACE_FILES[kind]
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
