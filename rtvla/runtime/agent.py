@@ -305,9 +305,7 @@ class Agent:
                     wake = min(wake, deadline)
                 stop_wait = asyncio.ensure_future(self._stop.wait())
                 sleep = asyncio.ensure_future(timer.wait_until(wake))
-                done, pending = await asyncio.wait(
-                    {stop_wait, sleep, *tasks}, return_when=asyncio.FIRST_COMPLETED
-                )
+                await asyncio.wait({stop_wait, sleep, *tasks}, return_when=asyncio.FIRST_COMPLETED)
                 for p in (stop_wait, sleep):
                     if not p.done():
                         p.cancel()

@@ -28,4 +28,5 @@ class NaiveAsyncStrategy(Strategy):
     def merge(self, chunk: Chunk, buffer: ActionBuffer) -> None:
         buffer.clear_from(chunk.ready_tick)
         for i in range(chunk.ready_tick - chunk.start_tick, chunk.horizon):
-            buffer.put(chunk.tick_of(i), chunk.actions[i], (Contribution(chunk.chunk_id, i, 1.0),))
+            provenance = (Contribution(chunk.chunk_id, i, 1.0),)
+            buffer.put(chunk.tick_of(i), chunk.actions[i], provenance)
