@@ -1,0 +1,109 @@
+"""The flow policy network: `encode` the prefix once, then call `velocity` per NFE.
+
+Everything here is in the model's normalized space; `rtvla.policies.flow` converts robot
+units in and out. The two calls are the contract objectives and samplers rely on:
+
+    cache = model.encode(prefix_inputs)              # once per policy call / batch
+    v = model.velocity(cache, x, t, s, channel=None)  # per function evaluation
+
+t and s are floats or tensors of shape (B,) or (B, H) (per-token times).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from rtvla.model.config import FlowModelConfig
+from rtvla.model.expert import ActionExpert
+from rtvla.model.prefix import PrefixEncoder
+
+
+@dataclass
+class PrefixInputs:
+    """A batch of conditions: normalized state (B, S), prompt ids and mask (B, L), and
+    images {camera: (B, 3, image_size, image_size) uint8} (see `prefix.prepare_images`)."""
+
+    state: torch.Tensor
+    prompt_ids: torch.Tensor
+    prompt_mask: torch.Tensor
+    images: dict[str, torch.Tensor] = field(default_factory=dict)
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.state.shape[0])
+
+    def to(self, device: torch.device | str) -> PrefixInputs:
+        return PrefixInputs(
+            self.state.to(device),
+            self.prompt_ids.to(device),
+            self.prompt_mask.to(device),
+            {k: v.to(device) for k, v in self.images.items()},
+        )
+
+
+@dataclass
+class PrefixCache:
+    """The encoded prefix and each expert block's cross-attention keys/values."""
+
+    tokens: torch.Tensor  # (B, P, W)
+    mask: torch.Tensor  # (B, 1, 1, P) bool, True = attend
+    kv: list[tuple[torch.Tensor, torch.Tensor]]
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.tokens.shape[0])
+
+
+def _per_token(value: float | torch.Tensor, b: int, h: int, like: torch.Tensor) -> torch.Tensor:
+    v = torch.as_tensor(value, dtype=like.dtype, device=like.device)
+    if v.ndim == 0:
+        return v.expand(b, h)
+    if v.ndim == 1:
+        if v.shape[0] not in (1, b):
+            raise ValueError(f"time of shape {tuple(v.shape)} does not match batch {b}")
+        return v.view(-1, 1).expand(b, h)
+    if v.ndim == 2 and v.shape[1] == h and v.shape[0] in (1, b):
+        return v.expand(b, h)
+    raise ValueError(f"time of shape {tuple(v.shape)} is neither scalar, (B,) nor (B, {h})")
+
+
+class FlowPolicyModel(nn.Module):
+    def __init__(self, config: FlowModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.prefix_encoder = PrefixEncoder(config)
+        self.expert = ActionExpert(config)
+
+    def encode(self, inputs: PrefixInputs) -> PrefixCache:
+        tokens, mask = self.prefix_encoder(
+            inputs.state, inputs.prompt_ids, inputs.prompt_mask, inputs.images
+        )
+        return PrefixCache(tokens, mask[:, None, None, :], self.expert.keys_values(tokens))
+
+    def velocity(
+        self,
+        cache: PrefixCache,
+        x: torch.Tensor,
+        t: float | torch.Tensor,
+        s: float | torch.Tensor,
+        channel: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """v(x, t -> s) for x (B, H, D); `channel` (B, H) or (H,) is the extra token input."""
+        c = self.config
+        if x.ndim != 3 or x.shape[1:] != (c.horizon, c.action_dim):
+            raise ValueError(f"x must be (B, {c.horizon}, {c.action_dim}), got {tuple(x.shape)}")
+        b, h = x.shape[0], x.shape[1]
+        tt = _per_token(t, b, h, x)
+        ss = _per_token(s, b, h, x)
+        ch = (
+            torch.zeros(b, h, dtype=x.dtype, device=x.device)
+            if channel is None
+            else (_per_token(channel, b, h, x))
+        )
+        return self.expert(x, tt, ss, ch, cache.kv, cache.mask)
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())

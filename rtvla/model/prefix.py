@@ -1,0 +1,102 @@
+"""The prefix encoder: camera images, prompt tokens and robot state into one token sequence.
+
+pi0.5 runs a large VLM over this prefix; here a small conv/patch stem and a few transformer
+layers play that role. The output is computed once per policy call and cached.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from rtvla.model.config import FlowModelConfig
+from rtvla.model.tokenizer import VOCAB_SIZE
+
+
+def prepare_images(images: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, 3, size, size) uint8, the same way in training and inference."""
+    if images.ndim != 4 or images.shape[-1] != 3:
+        raise ValueError(f"images must be (B, H, W, 3), got {tuple(images.shape)}")
+    x = images.permute(0, 3, 1, 2)
+    if x.shape[-2:] == (size, size):
+        return x.to(torch.uint8).contiguous()
+    y = F.interpolate(x.float(), size=(size, size), mode="bilinear", antialias=True)
+    return y.round().clamp(0, 255).to(torch.uint8)
+
+
+class PatchStem(nn.Module):
+    """Two stride-2 convolutions then a patchifying one: total stride = patch_size."""
+
+    def __init__(self, width: int, patch: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, 32, 3, stride=2, padding=1)
+        self.conv2 = nn.Conv2d(32, 64, 3, stride=2, padding=1)
+        self.patch = nn.Conv2d(64, width, patch // 4, stride=patch // 4)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.float() * (2.0 / 255.0) - 1.0
+        x = F.gelu(self.conv1(x))
+        x = F.gelu(self.conv2(x))
+        return self.patch(x).flatten(2).transpose(1, 2)  # (B, tokens, width)
+
+
+class PrefixEncoder(nn.Module):
+    def __init__(self, config: FlowModelConfig) -> None:
+        super().__init__()
+        c = config
+        self.config = c
+        w = c.width
+        if c.cameras:
+            self.stem = PatchStem(w, c.patch_size)
+            self.image_pos = nn.Parameter(torch.randn(c.image_tokens, w) * 0.02)
+            self.camera_emb = nn.Parameter(torch.randn(len(c.cameras), w) * 0.02)
+        self.token_emb = nn.Embedding(VOCAB_SIZE, w)
+        self.prompt_pos = nn.Parameter(torch.randn(c.prompt_tokens, w) * 0.02)
+        self.state_proj = nn.Linear(c.state_dim, w)
+        self.state_type = nn.Parameter(torch.randn(w) * 0.02)
+        layer = nn.TransformerEncoderLayer(
+            w,
+            c.heads,
+            int(w * c.mlp_ratio),
+            dropout=0.0,
+            activation="gelu",
+            batch_first=True,
+            norm_first=True,
+        )
+        self.layers = (
+            nn.TransformerEncoder(layer, c.prefix_layers, enable_nested_tensor=False)
+            if c.prefix_layers
+            else None
+        )
+        self.norm = nn.LayerNorm(w)
+
+    def forward(
+        self,
+        state: torch.Tensor,
+        prompt_ids: torch.Tensor,
+        prompt_mask: torch.Tensor,
+        images: dict[str, torch.Tensor],
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalized state (B, S), prompt ids/mask (B, L), images {cam: (B, 3, h, w) uint8}.
+
+        Returns prefix tokens (B, P, W) and their validity mask (B, P).
+        """
+        c = self.config
+        b = state.shape[0]
+        parts, masks = [], []
+        for i, cam in enumerate(c.cameras):
+            if cam not in images:
+                raise KeyError(f"camera {cam!r} missing from the inputs (have {sorted(images)})")
+            tokens = self.stem(images[cam]) + self.image_pos + self.camera_emb[i]
+            parts.append(tokens)
+            masks.append(torch.ones(b, tokens.shape[1], dtype=torch.bool, device=state.device))
+        parts.append(self.token_emb(prompt_ids) + self.prompt_pos)
+        masks.append(prompt_mask.bool())
+        parts.append((self.state_proj(state) + self.state_type).unsqueeze(1))
+        masks.append(torch.ones(b, 1, dtype=torch.bool, device=state.device))
+        x = torch.cat(parts, dim=1)
+        mask = torch.cat(masks, dim=1)
+        if self.layers is not None:
+            x = self.layers(x, src_key_padding_mask=~mask)
+        return self.norm(x), mask

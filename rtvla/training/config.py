@@ -1,0 +1,79 @@
+"""The schema of `rtvla train CONFIG`. Defaults are the report's Appendix B values."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from rtvla.config.models import PluginRef
+from rtvla.model.config import FlowModelConfig
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class GeneratedDataConfig(Strict):
+    """`rtvla.training.synthetic` trajectories (no files needed)."""
+
+    episodes: int = Field(20, ge=2)
+    length: int = Field(150, ge=2)
+    frequency_hz: float = Field(0.5, gt=0)
+    image_size: int = Field(32, ge=8)
+    fps: float = Field(50.0, gt=0)
+    seed: int = 0
+
+
+class DatasetConfig(Strict):
+    kind: Literal["lerobot", "generated"] = "lerobot"
+    root: str | None = Field(None, description="LeRobot dataset directory (kind: lerobot)")
+    generated: GeneratedDataConfig = Field(default_factory=GeneratedDataConfig)
+    val_episodes: int = Field(2, ge=1, description="the last episodes, held out for validation")
+
+    @model_validator(mode="after")
+    def _root(self) -> DatasetConfig:
+        if self.kind == "lerobot" and not self.root:
+            raise ValueError("dataset.root is required when dataset.kind is 'lerobot'")
+        return self
+
+
+class OptimizerConfig(Strict):
+    """AdamW with linear warm-up then cosine decay to `end_lr` (the report's Appendix B)."""
+
+    lr: float = Field(2.5e-5, gt=0, description="peak learning rate")
+    end_lr: float = Field(2.5e-6, ge=0)
+    warmup_steps: int = Field(1000, ge=0)
+    decay_steps: int | None = Field(None, ge=1, description="None: until the last step")
+    betas: tuple[float, float] = (0.9, 0.95)
+    eps: float = Field(1e-8, gt=0)
+    weight_decay: float = Field(0.01, ge=0)
+    grad_clip: float | None = Field(1.0, gt=0, description="max grad norm (None: off)")
+
+
+class ValidationConfig(Strict):
+    every: int = Field(500, ge=1, description="validate every N steps (and at the end)")
+    windows: int = Field(256, ge=1, description="evenly spaced held-out windows")
+    batch_size: int = Field(64, ge=1)
+    seed: int = Field(1234, description="noise and flow times of the validation loss")
+    samplers: list[PluginRef] = Field(
+        default_factory=list, description="also report action MSE of chunks these samplers draw"
+    )
+
+
+class TrainConfig(Strict):
+    name: str = "train"
+    seed: int = 0
+    out_dir: str = "checkpoints/train"
+    steps: int = Field(30000, ge=1)
+    batch_size: int = Field(16, ge=1)
+    dataset: DatasetConfig
+    model: FlowModelConfig = Field(default_factory=FlowModelConfig)
+    objective: PluginRef = Field(default_factory=lambda: PluginRef(name="two_stage"))
+    optimizer: OptimizerConfig = Field(default_factory=OptimizerConfig)
+    validation: ValidationConfig = Field(default_factory=ValidationConfig)
+    checkpoint_every: int = Field(1000, ge=1)
+    log_every: int = Field(10, ge=1)
+    device: str = "cpu"
+    torch_threads: int | None = Field(None, ge=1)
+    progress: bool = True

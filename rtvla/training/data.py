@@ -1,0 +1,222 @@
+"""Episodes in, training batches out.
+
+An `EpisodeSource` is anything shaped like `rtvla.datasets.LeRobotDataset`: `num_episodes`,
+`fps`, `episode(i)` -> {"observation.state": (T, S), "action": (T, D), "timestamp": (T,),
+"observation.images.<cam>": (T, H, W, 3) uint8, "task": str}, and `stats`. `InMemoryEpisodes`
+holds generated or hand-made episodes the same way.
+
+`WindowSampler` turns frames into (state, images, prompt, action chunk of H) examples; a chunk
+that runs past its episode's end is padded with the last action and masked out of the loss.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from rtvla.model.config import FlowModelConfig
+from rtvla.model.normalize import Normalizer
+from rtvla.model.policy import PrefixInputs
+from rtvla.model.prefix import prepare_images
+from rtvla.model.tokenizer import ByteTokenizer
+
+STATE = "observation.state"
+ACTION = "action"
+IMAGE_PREFIX = "observation.images."
+
+
+class EpisodeSource(Protocol):
+    @property
+    def num_episodes(self) -> int: ...
+
+    @property
+    def fps(self) -> float: ...
+
+    @property
+    def stats(self) -> Mapping[str, Mapping[str, np.ndarray]]: ...
+
+    def episode(self, i: int) -> dict[str, Any]: ...
+
+
+def compute_stats(episodes: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
+    """mean/std/min/max of every float feature over all frames of all episodes."""
+    keys = [k for k, v in episodes[0].items() if isinstance(v, np.ndarray) and v.ndim == 2]
+    stats = {}
+    for key in keys:
+        x = np.concatenate([np.asarray(ep[key], dtype=np.float64) for ep in episodes])
+        stats[key] = {
+            "mean": x.mean(0),
+            "std": x.std(0),
+            "min": x.min(0),
+            "max": x.max(0),
+        }
+    return stats
+
+
+class InMemoryEpisodes:
+    """Episodes held as dicts of numpy arrays, with LeRobotDataset's reading API."""
+
+    def __init__(self, episodes: Sequence[dict[str, Any]], fps: float) -> None:
+        if not episodes:
+            raise ValueError("InMemoryEpisodes needs at least one episode")
+        for i, ep in enumerate(episodes):
+            for key in (STATE, ACTION):
+                if key not in ep:
+                    raise ValueError(f"episode {i} has no {key!r} (keys: {sorted(ep)})")
+            if len(ep[STATE]) != len(ep[ACTION]):
+                raise ValueError(f"episode {i}: state and action lengths differ")
+        self._episodes = list(episodes)
+        self._fps = float(fps)
+        self._stats = compute_stats(self._episodes)
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self._episodes)
+
+    @property
+    def fps(self) -> float:
+        return self._fps
+
+    @property
+    def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        return self._stats
+
+    def episode(self, i: int) -> dict[str, Any]:
+        return self._episodes[i]
+
+
+def open_dataset(root: str) -> EpisodeSource:
+    """A LeRobot dataset directory (v3.0 or v2.1) through `rtvla.datasets`."""
+    from rtvla.datasets import LeRobotDataset
+
+    return LeRobotDataset(root)
+
+
+@dataclass
+class TrainBatch:
+    """What objectives see: the prefix inputs and the normalized target chunk with its mask."""
+
+    prefix: PrefixInputs
+    actions: torch.Tensor  # (B, H, D) normalized
+    action_mask: torch.Tensor  # (B, H) bool, False past the episode end
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.actions.shape[0])
+
+    def to(self, device: torch.device | str) -> TrainBatch:
+        return TrainBatch(
+            self.prefix.to(device), self.actions.to(device), self.action_mask.to(device)
+        )
+
+
+class WindowSampler:
+    """All (episode, frame) windows of some episodes, packed flat for fast gathering."""
+
+    def __init__(
+        self,
+        source: EpisodeSource,
+        episodes: Sequence[int],
+        config: FlowModelConfig,
+        normalizer: Normalizer,
+    ) -> None:
+        if not episodes:
+            raise ValueError("WindowSampler needs at least one episode")
+        self.config = config
+        self.normalizer = normalizer
+        self.tokenizer = ByteTokenizer(config.prompt_tokens)
+        states, actions, images, prompt_ids, prompt_masks = (
+            [],
+            [],
+            {c: [] for c in config.cameras},
+            [],
+            [],
+        )
+        starts, lengths = [], []
+        offset = 0
+        for i in episodes:
+            ep = source.episode(i)
+            state = np.asarray(ep[STATE], dtype=np.float32)
+            action = np.asarray(ep[ACTION], dtype=np.float32)
+            n = len(action)
+            if n == 0:
+                continue
+            if state.shape[1] != config.state_dim or action.shape[1] != config.action_dim:
+                raise ValueError(
+                    f"episode {i}: state/action dims {state.shape[1]}/{action.shape[1]} do not "
+                    f"match the model's {config.state_dim}/{config.action_dim}"
+                )
+            states.append(state)
+            actions.append(action)
+            for cam in config.cameras:
+                key = IMAGE_PREFIX + cam
+                if key not in ep:
+                    have = sorted(k[len(IMAGE_PREFIX) :] for k in ep if k.startswith(IMAGE_PREFIX))
+                    raise ValueError(f"episode {i} has no camera {cam!r} (has {have})")
+                frames = torch.as_tensor(np.asarray(ep[key]))
+                resized = [
+                    prepare_images(frames[j : j + 256], config.image_size) for j in range(0, n, 256)
+                ]
+                images[cam].append(torch.cat(resized))
+            ids, mask = self.tokenizer.encode(str(ep.get("task", "")))
+            prompt_ids.append(np.repeat(ids[None], n, 0))
+            prompt_masks.append(np.repeat(mask[None], n, 0))
+            starts.append(offset)
+            lengths.append(n)
+            offset += n
+        if not lengths:
+            raise ValueError("every selected episode is empty")
+        self.state = normalizer.state(torch.from_numpy(np.concatenate(states)))
+        self.action = normalizer.action(torch.from_numpy(np.concatenate(actions)))
+        self.images = {c: torch.cat(v) for c, v in images.items()}
+        self.prompt_ids = torch.from_numpy(np.concatenate(prompt_ids))
+        self.prompt_mask = torch.from_numpy(np.concatenate(prompt_masks))
+        frame_episode = np.concatenate([np.full(n, k) for k, n in enumerate(lengths)])
+        self._frame_end = torch.from_numpy(
+            np.asarray(starts)[frame_episode] + np.asarray(lengths)[frame_episode]
+        )
+        self.num_frames = offset
+        self.episodes = list(episodes)
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    def batch(self, frames: torch.Tensor) -> TrainBatch:
+        """The windows starting at these flat frame indices."""
+        h = self.config.horizon
+        idx = frames.view(-1, 1) + torch.arange(h).view(1, -1)
+        end = self._frame_end[frames].view(-1, 1)
+        valid = idx < end
+        idx = torch.minimum(idx, end - 1)
+        prefix = PrefixInputs(
+            state=self.state[frames],
+            prompt_ids=self.prompt_ids[frames],
+            prompt_mask=self.prompt_mask[frames],
+            images={c: v[frames] for c, v in self.images.items()},
+        )
+        return TrainBatch(prefix, self.action[idx], valid)
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> TrainBatch:
+        return self.batch(torch.randint(0, self.num_frames, (batch_size,), generator=generator))
+
+    def fixed_batches(self, max_windows: int, batch_size: int) -> list[TrainBatch]:
+        """Evenly spaced windows, the same every time (for a comparable validation loss)."""
+        count = min(max_windows, self.num_frames)
+        frames = torch.linspace(0, self.num_frames - 1, count).round().long()
+        return [self.batch(frames[i : i + batch_size]) for i in range(0, count, batch_size)]
+
+
+def split_episodes(num_episodes: int, val_episodes: int) -> tuple[list[int], list[int]]:
+    """Train on the first episodes, validate on the last `val_episodes` (held out)."""
+    if num_episodes < 1:
+        raise ValueError("the dataset has no episodes")
+    if val_episodes >= num_episodes:
+        raise ValueError(
+            f"val_episodes={val_episodes} leaves no training episodes out of {num_episodes}"
+        )
+    cut = num_episodes - val_episodes
+    return list(range(cut)), list(range(cut, num_episodes))

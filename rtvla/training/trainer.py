@@ -1,0 +1,216 @@
+"""The training loop: seeded, AdamW + warm-up/cosine + grad clipping, validation on held-out
+episodes, periodic checkpoints, exact resume."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import structlog
+import torch
+from tqdm import tqdm
+
+from rtvla.interfaces.base import validate_params
+from rtvla.interfaces.objective import Objective
+from rtvla.model.normalize import Normalizer
+from rtvla.model.policy import FlowPolicyModel
+from rtvla.plugins.registry import load_plugin
+from rtvla.runtime.factory import build_sampler
+from rtvla.training.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    git_revision,
+    load_checkpoint,
+    save_checkpoint,
+)
+from rtvla.training.config import TrainConfig
+from rtvla.training.data import EpisodeSource, WindowSampler, open_dataset, split_episodes
+from rtvla.training.evaluate import sampled_action_mse, validation_loss
+from rtvla.training.schedule import learning_rate
+from rtvla.training.synthetic import generate_episodes
+
+log = structlog.get_logger("rtvla.train")
+
+
+@dataclass
+class TrainResult:
+    checkpoint: Path
+    step: int
+    history: list[dict] = field(default_factory=list)  # one entry per validation
+    steps_per_s: float = float("nan")
+
+
+def build_source(config: TrainConfig) -> EpisodeSource:
+    d = config.dataset
+    if d.kind == "generated":
+        g = d.generated
+        return generate_episodes(
+            g.episodes,
+            g.length,
+            dim=config.model.action_dim,
+            fps=g.fps,
+            frequency_hz=g.frequency_hz,
+            cameras=tuple(config.model.cameras),
+            image_size=g.image_size,
+            seed=g.seed,
+        )
+    return open_dataset(str(d.root))
+
+
+def build_objective(config: TrainConfig) -> Objective:
+    cls = load_plugin("objectives", config.objective.name)
+    return cls(validate_params(cls, config.objective.params, "objective.params"))
+
+
+class Trainer:
+    def __init__(
+        self,
+        config: TrainConfig,
+        source: EpisodeSource | None = None,
+        resume: str | Path | None = None,
+    ) -> None:
+        self.config = config
+        c = config
+        if c.torch_threads:
+            torch.set_num_threads(c.torch_threads)
+        self.device = torch.device(c.device)
+        self.out_dir = Path(c.out_dir)
+        self.source = source if source is not None else build_source(c)
+        self.objective = build_objective(c)
+        self.val_samplers = {
+            ref.name: build_sampler(ref.name, ref.params) for ref in c.validation.samplers
+        }
+        train_eps, val_eps = split_episodes(self.source.num_episodes, c.dataset.val_episodes)
+        self.normalizer = Normalizer.from_stats(self.source.stats)
+        self.train_data = WindowSampler(self.source, train_eps, c.model, self.normalizer)
+        val_data = WindowSampler(self.source, val_eps, c.model, self.normalizer)
+        self.val_batches = [
+            b.to(self.device)
+            for b in val_data.fixed_batches(c.validation.windows, c.validation.batch_size)
+        ]
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(c.seed)
+            self.model = FlowPolicyModel(c.model).to(self.device)
+        self.optimizer = torch.optim.AdamW(
+            self.model.parameters(),
+            lr=c.optimizer.lr,
+            betas=c.optimizer.betas,
+            eps=c.optimizer.eps,
+            weight_decay=c.optimizer.weight_decay,
+        )
+        self.generator = torch.Generator().manual_seed(c.seed)
+        self.step = 0
+        self.best_val = math.inf
+        if resume is not None:
+            self._resume(resume)
+
+    def _resume(self, path: str | Path) -> None:
+        try:
+            ckpt = load_checkpoint(path, expect=self.config.model)
+        except CheckpointError as exc:
+            raise CheckpointError(f"cannot resume: {exc}") from exc
+        if ckpt.optimizer_state is None or ckpt.generator_state is None:
+            raise CheckpointError(f"cannot resume from {path}: it holds weights only")
+        self.model.load_state_dict(ckpt.model_state)
+        self.optimizer.load_state_dict(ckpt.optimizer_state)
+        self.generator.set_state(ckpt.generator_state)
+        self.normalizer = ckpt.normalizer
+        self.step = ckpt.step
+        self.best_val = ckpt.metrics.get("best_val_loss", math.inf)
+        log.info("resumed", checkpoint=str(path), step=self.step)
+
+    def checkpoint(self, metrics: dict[str, float] | None = None) -> Checkpoint:
+        return Checkpoint(
+            model_config=self.config.model,
+            normalizer=self.normalizer,
+            model_state=self.model.state_dict(),
+            train_config=self.config.model_dump(mode="json"),
+            git_revision=git_revision(),
+            step=self.step,
+            optimizer_state=self.optimizer.state_dict(),
+            generator_state=self.generator.get_state(),
+            metrics={"best_val_loss": self.best_val, **(metrics or {})},
+        )
+
+    def validate(self) -> dict[str, float]:
+        v = self.config.validation
+        metrics = {
+            "step": self.step,
+            "val_loss": validation_loss(self.model, self.val_batches, v.seed),
+        }
+        for name, sampler in self.val_samplers.items():
+            metrics[f"val_action_mse_{name}"] = sampled_action_mse(
+                self.model, self.val_batches, sampler, v.seed
+            )
+        return metrics
+
+    def _write_metrics(self, record: dict) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.out_dir / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    def train_step(self) -> dict[str, float]:
+        c = self.config
+        lr = learning_rate(self.step, c.optimizer, c.steps)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        batch = self.train_data.sample(c.batch_size, self.generator).to(self.device)
+        self.model.train()
+        loss, metrics = self.objective.loss(self.model, batch, self.generator)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if c.optimizer.grad_clip is not None:
+            norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), c.optimizer.grad_clip)
+            metrics["grad_norm"] = float(norm)
+        self.optimizer.step()
+        self.step += 1
+        return {"loss": float(loss.detach()), "lr": lr, **metrics}
+
+    def run(self, steps: int | None = None) -> TrainResult:
+        """Train until `steps` (default: the config's) and return the last checkpoint."""
+        c = self.config
+        end = min(steps if steps is not None else c.steps, c.steps)
+        history: list[dict] = []
+        last = self.out_dir / "last.pt"
+        bar = tqdm(
+            total=end,
+            initial=self.step,
+            desc=c.name,
+            unit="step",
+            disable=not c.progress,
+            dynamic_ncols=True,
+        )
+        compute_s, computed = 0.0, 0
+        ema = None
+        while self.step < end:
+            t0 = time.perf_counter()
+            m = self.train_step()
+            compute_s += time.perf_counter() - t0
+            computed += 1
+            ema = m["loss"] if ema is None else 0.95 * ema + 0.05 * m["loss"]
+            bar.update(1)
+            if self.step % c.log_every == 0 or self.step == end:
+                bar.set_postfix(
+                    loss=f"{ema:.4f}", lr=f"{m['lr']:.2e}", sps=f"{computed / compute_s:.1f}"
+                )
+                self._write_metrics({"step": self.step, **m})
+            if self.step % c.validation.every == 0 or self.step == end:
+                vm = self.validate()
+                vm["steps_per_s"] = computed / compute_s
+                history.append(vm)
+                self._write_metrics(vm)
+                bar.write(
+                    f"step {self.step}: "
+                    + ", ".join(f"{k} {v:.4f}" for k, v in vm.items() if k != "step")
+                )
+                if vm["val_loss"] < self.best_val:
+                    self.best_val = vm["val_loss"]
+                    save_checkpoint(self.out_dir / "best.pt", self.checkpoint(vm))
+            if self.step % c.checkpoint_every == 0 or self.step == end:
+                save_checkpoint(last, self.checkpoint())
+        bar.close()
+        sps = computed / compute_s if computed else float("nan")
+        return TrainResult(last, self.step, history, sps)
