@@ -1,0 +1,206 @@
+"""Simulated cameras: frames acquired on a fixed-rate grid, delayed like a real camera.
+
+Frame k of an episode shows the physics state at the step nearest `t0 + k / fps` (its true
+acquisition time). The camera reports stamp = acquisition + timestamp offset, and the host
+receives the frame at stamp + readout. Frames are rendered on demand from the qpos recorded at
+acquisition, so a frame nobody looks at costs nothing. Three frames "before" the episode (the
+robot standing in its start pose) make images available from the first observation on.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import queue
+import threading
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; set before the renderer loads
+
+import mujoco
+import numpy as np
+
+from rtvla.robots.delays import DelaySpec
+
+PREROLL_FRAMES = 3
+
+
+@dataclass
+class Frame:
+    index: int
+    t_acq: float  # true acquisition time (analysis only)
+    stamp: float  # what the camera reports
+    received: float  # when the host has the image
+    qpos: np.ndarray
+    image: np.ndarray | None = None
+    ready: threading.Event = field(default_factory=threading.Event)
+
+
+class FrameRenderer:
+    """Renders frames of one model; owns a GL context, so use it from one thread only."""
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        try:
+            self.renderer = mujoco.Renderer(model, height=height, width=width)
+        except Exception as exc:  # missing EGL/OSMesa libraries, too large a framebuffer
+            raise RuntimeError(
+                f"cannot create a {width}x{height} MuJoCo renderer with MUJOCO_GL="
+                f"{os.environ.get('MUJOCO_GL')!r} ({exc}); install libegl1 libgl1-mesa-dri "
+                "libegl-mesa0, or run with cameras: [] (state only)"
+            ) from exc
+        flags = self.renderer.scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0  # shadows and reflections cost ~10x on a CPU
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+
+    def render(self, qpos: np.ndarray, camera: str) -> np.ndarray:
+        self.data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        self.renderer.update_scene(self.data, camera=camera)
+        return self.renderer.render()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class CameraRig:
+    """All cameras of the robot, their frame schedules and delays."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        names: list[str],
+        width: int,
+        height: int,
+        fps: float,
+        offset: DelaySpec,
+        readout: DelaySpec,
+        dt: float,
+    ) -> None:
+        for name in names:
+            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name) < 0:
+                cams = [model.camera(i).name for i in range(model.ncam)]
+                raise ValueError(f"robot.params.cameras: the scene has no camera {name!r} ({cams})")
+        self.model = model
+        self.names = list(names)
+        self.width, self.height, self.fps = width, height, fps
+        self.offset, self.readout = offset, readout
+        self.dt = dt
+        self.frames: dict[str, collections.deque[Frame]] = {
+            n: collections.deque(maxlen=16) for n in self.names
+        }
+        self.rng = np.random.default_rng(0)
+        self.t0 = 0.0
+        self._next_index = 0
+        self._last_received = {n: -np.inf for n in self.names}
+        self.renderer: FrameRenderer | None = None
+        self._queue: queue.Queue | None = None
+        self._thread: threading.Thread | None = None
+        self.render_late = 0
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.names)
+
+    def frame_step(self, k: int) -> int:
+        return round(k / self.fps / self.dt)
+
+    def reset(self, t0: float, qpos0: np.ndarray, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.t0 = t0
+        self._next_index = 0
+        for name in self.names:
+            self.frames[name].clear()
+            self._last_received[name] = -np.inf
+        for k in range(-PREROLL_FRAMES, 0):
+            self._acquire(k, t0 + k / self.fps, qpos0)
+
+    def on_step(self, step: int, t: float, qpos: np.ndarray) -> None:
+        """Called after each physics step (and once for step 0 at reset)."""
+        while self.enabled and self.frame_step(self._next_index) <= step:
+            if self.frame_step(self._next_index) == step:
+                self._acquire(self._next_index, t, qpos)
+            self._next_index += 1
+
+    def _acquire(self, k: int, t_acq: float, qpos: np.ndarray) -> None:
+        for name in self.names:
+            stamp = t_acq + self.offset.sample(self.rng)
+            received = max(stamp + self.readout.sample(self.rng), self._last_received[name])
+            self._last_received[name] = received
+            frame = Frame(k, t_acq, stamp, received, qpos.copy())
+            self.frames[name].append(frame)
+            if self._queue is not None:
+                self._queue.put((name, frame))
+
+    def latest(self, name: str, now: float) -> Frame | None:
+        """The newest frame of camera `name` the host has received by `now`, rendered."""
+        frames = self.frames[name]
+        for frame in reversed(frames):
+            if frame.received > now + 1e-9:
+                continue
+            if frame.image is None:
+                if self._thread is not None:  # real time: never wait for the render thread
+                    self.render_late += 1
+                    continue
+                self._render_inline(name, frame)
+            return frame
+        return None
+
+    def _render_inline(self, name: str, frame: Frame) -> None:
+        if self.renderer is None:
+            self.renderer = FrameRenderer(self.model, self.width, self.height)
+        frame.image = self.renderer.render(frame.qpos, name)
+        frame.ready.set()
+
+    # --- real time: a render thread ------------------------------------------------------
+
+    def start_thread(self) -> None:
+        """Render every acquired frame in a background thread (real clock)."""
+        if not self.enabled or self._thread is not None:
+            return
+        self._queue = queue.Queue()
+        started = threading.Event()
+        errors: list[BaseException] = []
+
+        def work() -> None:
+            try:
+                renderer = FrameRenderer(self.model, self.width, self.height)
+            except BaseException as exc:
+                errors.append(exc)
+                started.set()
+                return
+            started.set()
+            try:
+                while True:
+                    item = self._queue.get()
+                    if item is None:
+                        return
+                    name, frame = item
+                    frame.image = renderer.render(frame.qpos, name)
+                    frame.ready.set()
+            finally:
+                renderer.close()
+
+        self._thread = threading.Thread(target=work, name="mujoco-render", daemon=True)
+        self._thread.start()
+        started.wait()
+        if errors:
+            self._thread = None
+            self._queue = None
+            raise errors[0]
+        for name in self.names:  # frames acquired before the thread existed
+            for frame in self.frames[name]:
+                if frame.image is None:
+                    self._queue.put((name, frame))
+
+    def close(self) -> None:
+        if self._thread is not None and self._queue is not None:
+            self._queue.put(None)
+            self._thread.join(timeout=5)
+        self._thread = None
+        self._queue = None
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None

@@ -1,0 +1,285 @@
+"""The MuJoCo ALOHA bimanual robot: gym-aloha's scenes, tasks, cameras and a latency chain.
+
+Time model. Under the virtual clock the physics advances lazily to `clock.now()` whenever
+the driver is observed or asked for its episode status, so it is exactly reproducible from
+the seeds. Under the real clock a physics thread keeps it at wall time and a render thread
+draws camera frames, so neither runs on the event loop.
+
+What an observation carries (the times a real driver would report):
+- `state`: 14-D joints (per arm 6 angles + gripper 0 closed .. 1 open) as the host sees them
+  now, i.e. the sim state `proprio` seconds ago. Its reported time, `sensor_stamps["state"]`,
+  is the host receipt time (a driver cannot know the feedback delay); `stamp` is that time.
+- `images[cam]`: the newest frame received by now; `sensor_stamps[cam]` is the camera's
+  timestamp (acquisition + offset), `sensor_stamps[cam + ".received"]` the host receipt time.
+- `true_times`: the true acquisition time of the state and of each image (analysis only).
+- `extras` (only with `privileged: true`): object poses at the state's true time, the initial
+  object poses, the episode time of `stamp`, the episode seed and condition index.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from rtvla.interfaces.robot import EpisodeStatus, Robot, RobotContext, RobotSpec
+from rtvla.robots.mujoco_aloha.cameras import CameraRig
+from rtvla.robots.mujoco_aloha.latency import LatencyChain
+from rtvla.robots.mujoco_aloha.realtime import RealtimePhysics
+from rtvla.robots.mujoco_aloha.scene import JOINT_NAMES
+from rtvla.robots.mujoco_aloha.sim import SimCore
+from rtvla.robots.mujoco_aloha.tasks import TASKS, get_task
+from rtvla.runtime.types import Observation
+
+DEFAULT_CAMERAS = ["top", "left_wrist", "right_wrist"]
+
+
+class MujocoAlohaParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    task: Literal["transfer_cube", "insertion"] = "transfer_cube"
+    conditions: list[str] | None = Field(
+        None, description="object conditions, cycled per episode; None: all of the task's"
+    )
+    time_limit_s: float = Field(10.0, gt=0)
+    cameras: list[str] = Field(default_factory=lambda: list(DEFAULT_CAMERAS))
+    width: int = Field(224, ge=8, le=4096)
+    height: int = Field(224, ge=8, le=4096)
+    fps: float = Field(30.0, gt=0, le=500)
+    latency: LatencyChain = Field(default_factory=LatencyChain)
+    privileged: bool = Field(False, description="expose object poses and episode time in extras")
+    physics: Literal["auto", "lazy", "thread"] = Field(
+        "auto", description="auto: lazy under the virtual clock, a thread under the real one"
+    )
+    history_s: float = Field(1.0, gt=0.1, description="state history kept for delayed reads")
+    offscreen_samples: int = Field(0, ge=0, le=8, description="multisampling (slow on a CPU)")
+
+    @model_validator(mode="after")
+    def _check(self) -> MujocoAlohaParams:
+        task = TASKS[self.task]
+        for c in self.conditions or []:
+            task.condition(c)
+        if self.conditions is not None and not self.conditions:
+            raise ValueError("conditions: give at least one, or leave it out for all")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError(f"cameras: duplicate names in {self.cameras}")
+        return self
+
+
+class MujocoAlohaRobot(Robot):
+    Params = MujocoAlohaParams
+
+    def __init__(self, params: MujocoAlohaParams, ctx: RobotContext) -> None:
+        super().__init__(params, ctx)
+        self.task = get_task(params.task)
+        self.condition_names = list(params.conditions or self.task.conditions)
+        self.spec = RobotSpec(
+            action_dim=14,
+            state_dim=14,
+            cameras=tuple(params.cameras),
+            joint_names=JOINT_NAMES,
+            has_tasks=True,
+        )
+        self._models: dict[str, tuple[SimCore, CameraRig]] = {}
+        self._lock = threading.Lock()
+        self._physics: RealtimePhysics | None = None
+        self._threaded = params.physics == "thread" or (
+            params.physics == "auto" and ctx.clock.kind == "real"
+        )
+        self.commands = 0
+        self.clamped = 0
+        self.episode = 0
+        self.seed = ctx.seed
+        self._last_effective = -np.inf
+        self._select(self.condition_names[0])
+        self._reset_now(self.seed)
+
+    # --- models --------------------------------------------------------------------------
+
+    def _select(self, condition: str) -> None:
+        if condition not in self._models:
+            model = self.task.build_model(condition, self.params.offscreen_samples)
+            core = SimCore(model, self.task, self.params.history_s)
+            p = self.params
+            cams = CameraRig(
+                model,
+                p.cameras,
+                p.width,
+                p.height,
+                p.fps,
+                p.latency.camera_offset,
+                p.latency.camera_readout,
+                core.dt,
+            )
+            core.on_step = lambda step, t, core=core, cams=cams: cams.on_step(
+                step, t, core.data.qpos
+            )
+            self._models[condition] = (core, cams)
+        self.condition = condition
+        self.condition_index = list(self.task.conditions).index(condition)
+        self.core, self.cams = self._models[condition]
+        self.prompt = self.task.conditions[condition].prompt
+
+    def _reset_now(self, seed: int) -> None:
+        now = self.ctx.clock.now()
+        poses = self.task.sample_poses(np.random.default_rng(seed))
+        streams = np.random.SeedSequence([self.ctx.seed & 0xFFFFFFFF, seed & 0xFFFFFFFF, 0xA10A])
+        s_state, s_cmd, s_cam = streams.spawn(3)
+        self.rng_state = np.random.default_rng(s_state)
+        self.rng_cmd = np.random.default_rng(s_cmd)
+        self.core.reset(now, poses)
+        self.cams.reset(now, self.core.data.qpos, np.random.default_rng(s_cam))
+        self.cams.on_step(0, now, self.core.data.qpos)
+        self._last_effective = -np.inf
+        self.seed = seed
+
+    # --- lifecycle -----------------------------------------------------------------------
+
+    async def start(self) -> None:
+        if self._threaded:
+            self._start_threads()
+
+    def _start_threads(self) -> None:
+        self.cams.start_thread()
+        self._physics = RealtimePhysics(self.core, self._lock, self.ctx.clock.now)
+        self._physics.start()
+
+    def _stop_threads(self) -> None:
+        if self._physics is not None:
+            self._physics.stop()
+            self._physics = None
+        for _, cams in self._models.values():
+            cams.close()
+
+    async def reset(self, episode: int, seed: int) -> str:
+        condition = self.condition_names[episode % len(self.condition_names)]
+        self.episode = episode
+        restart = self._physics is not None and condition != self.condition
+        if restart:
+            self._stop_threads()
+        with self._lock:
+            self._select(condition)
+            self._reset_now(seed)
+        if restart:
+            self._start_threads()
+        return self.prompt
+
+    async def stop(self) -> None:
+        """Hold: the last commands stay in force; stop the threads and free the renderers."""
+        self._stop_threads()
+
+    # --- observing -----------------------------------------------------------------------
+
+    def _check_physics(self) -> None:
+        if self._physics is not None and self._physics.error is not None:
+            raise RuntimeError(f"physics thread failed: {self._physics.error!r}")
+
+    async def observe(self) -> Observation:
+        self._check_physics()
+        now = self.ctx.clock.now()
+        lock = self._lock if self._physics is not None else contextlib.nullcontext()
+        with lock:
+            core = self.core
+            if self._physics is None:
+                core.advance_to(now)
+            t_state = min(now - self.params.latency.proprio.sample(self.rng_state), core.time)
+            qpos = core.qpos_at(t_state)
+            state = core.layout.state_from_qpos(qpos)
+            stamps = {"state": now}
+            true_times = {"state": t_state}
+            images = {}
+            for name in self.cams.names:
+                frame = self.cams.latest(name, now)
+                if frame is None:
+                    continue
+                images[name] = frame.image
+                stamps[name] = frame.stamp
+                stamps[f"{name}.received"] = frame.received
+                true_times[name] = frame.t_acq
+            extras = {}
+            if self.params.privileged:
+                extras = {
+                    "object_poses": self._poses_of(core.qpos_at_step(core.step_of(t_state))),
+                    "object_init": core.object_init.copy(),
+                    "episode_time": np.array([now - core.t0]),
+                    "episode_seed": np.array([self.seed]),
+                    "condition_index": np.array([self.condition_index]),
+                }
+        return Observation(
+            stamp=now,
+            state=state,
+            images=images,
+            prompt=self.prompt,
+            sensor_stamps=stamps,
+            true_times=true_times,
+            extras=extras,
+        )
+
+    def _poses_of(self, qpos: np.ndarray) -> np.ndarray:
+        m = self.core.model
+        out = np.zeros((len(self.task.objects), 7))
+        for i, body in enumerate(self.task.objects):
+            adr = m.jnt_qposadr[m.body(body).jntadr[0]]
+            out[i] = qpos[adr : adr + 7]
+        return out
+
+    # --- commanding ----------------------------------------------------------------------
+
+    def command(self, action: np.ndarray, publish_time: float) -> None:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (14,):
+            raise ValueError(f"mujoco_aloha command has shape {action.shape}, expected (14,)")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"mujoco_aloha command is not finite: {action}")
+        layout = self.core.layout
+        limited = np.clip(action, layout.joint_low, layout.joint_high)
+        n_clamped = int(np.count_nonzero(limited != action))
+        if n_clamped:
+            self.clamped += n_clamped
+            if self.ctx.count is not None:
+                self.ctx.count("command_clamps", n_clamped)
+        delay = self.params.latency.command.sample(self.rng_cmd)
+        effective = max(self._last_effective, publish_time + delay)
+        self._last_effective = effective
+        if self._physics is not None:
+            with self._lock:
+                self.core.queue(effective, limited)
+        else:
+            self.core.queue(effective, limited)
+        self.commands += 1
+
+    # --- episodes ------------------------------------------------------------------------
+
+    def episode_status(self) -> EpisodeStatus:
+        self._check_physics()
+        lock = self._lock if self._physics is not None else contextlib.nullcontext()
+        with lock:
+            core = self.core
+            if self._physics is None:
+                core.advance_to(self.ctx.clock.now())
+            p = core.progress
+            success = p.success_time is not None
+            elapsed = p.success_time if success else core.episode_time
+            done = success or core.episode_time >= self.params.time_limit_s - 1e-9
+            return EpisodeStatus(
+                done=done,
+                success=success,
+                reward=float(p.max_reward),
+                elapsed_s=float(elapsed),
+                info={"reward_now": p.reward, "condition": self.condition},
+            )
+
+    def describe(self) -> dict:
+        out = {
+            "task": self.task.name,
+            "condition": self.condition,
+            "commands": self.commands,
+            "clamped": self.clamped,
+            "render_late": sum(c.render_late for _, c in self._models.values()),
+        }
+        if self._physics is not None:
+            out["physics_lag"] = self._physics.lag_stats()
+        return out

@@ -1,0 +1,27 @@
+"""The latency chain of the simulated robot; defaults are the report's Table 1 measurements."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from rtvla.robots.delays import DelaySpec, normal, off
+
+
+class LatencyChain(BaseModel):
+    """Each component is `fixed`, `normal` (mean +- std, truncated at 0) or `off`.
+
+    camera_offset: camera timestamp minus true acquisition time; camera_readout: host receipt
+    minus camera timestamp; proprio: how old the joint state the host sees is; command: from
+    publication of a command until the sim's actuators follow it.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    camera_offset: DelaySpec = Field(default_factory=lambda: normal(17.7, 1.8))
+    camera_readout: DelaySpec = Field(default_factory=lambda: normal(32.8, 3.3))
+    proprio: DelaySpec = Field(default_factory=lambda: normal(26.4, 6.2))
+    command: DelaySpec = Field(default_factory=lambda: normal(15.3, 5.4))
+
+    @classmethod
+    def all_off(cls) -> LatencyChain:
+        return cls(camera_offset=off(), camera_readout=off(), proprio=off(), command=off())
