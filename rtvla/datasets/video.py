@@ -94,6 +94,7 @@ class VideoFileEncoder:
             self._container.close()
             raise
         self.frames_written = 0
+        self.bytes_written = 0  # muxed packet bytes: exact even while the muxer buffers
         self._closed = False
 
     def add_episode(self, frames: Sequence[np.ndarray] | np.ndarray) -> tuple[float, float]:
@@ -108,13 +109,14 @@ class VideoFileEncoder:
             frame.time_base = self._time_base
             if i == 0:
                 frame.pict_type = av.video.frame.PictureType.I
-            for packet in self._stream.encode(frame):
-                self._container.mux(packet)
+            self._mux(self._stream.encode(frame))
             self.frames_written += 1
         return start / self.fps, self.frames_written / self.fps
 
-    def size_bytes(self) -> int:
-        return self.path.stat().st_size if self.path.exists() else 0
+    def _mux(self, packets: list[av.Packet]) -> None:
+        for packet in packets:
+            self.bytes_written += packet.size
+            self._container.mux(packet)
 
     def close(self) -> None:
         """Flush the encoder and write the index; safe to call twice."""
@@ -122,8 +124,7 @@ class VideoFileEncoder:
             return
         self._closed = True
         try:
-            for packet in self._stream.encode():
-                self._container.mux(packet)
+            self._mux(self._stream.encode())
         finally:
             self._container.close()
 

@@ -106,6 +106,7 @@ class LeRobotWriter:
         self._data_writer: pq.ParquetWriter | None = None
         self._data_chunk, self._data_file = 0, 0
         self._data_files: list[Path] = []
+        self._data_bytes = 0
         self._videos = {key: _VideoSlot() for key in self.image_shapes}
         self._total_frames = 0
         self._state = "open"
@@ -312,7 +313,7 @@ class LeRobotWriter:
 
     def _write_data(self, columns: dict[str, np.ndarray]) -> dict[str, int]:
         limit = self.data_files_size_in_mb * 2**20
-        if self._data_writer is not None and self._data_files[-1].stat().st_size >= limit:
+        if self._data_writer is not None and self._data_bytes >= limit:
             self._data_writer.close()
             self._data_writer = None
             self._data_chunk, self._data_file = layout.next_chunk_file(
@@ -325,8 +326,11 @@ class LeRobotWriter:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._data_writer = pq.ParquetWriter(path, self._schema)
             self._data_files.append(path)
+            self._data_bytes = 0
         arrays = [to_arrow(columns[f.name], *self._dtype_shape(f.name)) for f in self._schema]
-        self._data_writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
+        table = pa.Table.from_arrays(arrays, schema=self._schema)
+        self._data_writer.write_table(table)
+        self._data_bytes += table.nbytes  # uncompressed, as LeRobot sizes its data files
         return {"data/chunk_index": self._data_chunk, "data/file_index": self._data_file}
 
     def _dtype_shape(self, name: str) -> tuple[str, tuple[int, ...]]:
@@ -338,7 +342,7 @@ class LeRobotWriter:
     def _write_video(self, key: str, seq: Any) -> dict[str, Any]:
         slot = self._videos[key]
         limit = self.video_files_size_in_mb * 2**20
-        if slot.encoder is not None and slot.encoder.size_bytes() >= limit:
+        if slot.encoder is not None and slot.encoder.bytes_written >= limit:
             slot.encoder.close()
             slot.encoder = None
             slot.chunk_index, slot.file_index = layout.next_chunk_file(
