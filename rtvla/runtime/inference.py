@@ -102,6 +102,7 @@ class InferenceLoop:
             prompt=obs.prompt,
             plan=plan,
             noise_seed=hash((self.seed, request_id)) & 0x7FFFFFFF,
+            extras=obs.extras,
         )
         t_send = self.clock.now()
         self.stats.requests_sent += 1

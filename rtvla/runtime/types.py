@@ -76,6 +76,7 @@ class PolicyRequest:
     prompt: str
     plan: RequestPlan
     noise_seed: int
+    extras: dict[str, np.ndarray] = field(default_factory=dict)  # Observation.extras
 
 
 @dataclass(frozen=True)
