@@ -224,6 +224,11 @@ class ExpertPlanner:
         return ExpertPlan(actions, worst, (left, right))
 
 
+def expert_rng(seed: int) -> np.random.Generator:
+    """The expert's own randomization stream for an episode seed."""
+    return np.random.default_rng([seed & 0xFFFFFFFF, 0xE4])
+
+
 class _Jitter:
     """Small seeded perturbations; none without a generator."""
 
