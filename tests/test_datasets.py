@@ -469,3 +469,173 @@ def test_inspect_summarises_and_checks(tmp_path, capsys):
     assert ds_inspect.main([str(root), "--check"]) == 1
     assert "FAIL episode 0" in capsys.readouterr().out
     assert ds_inspect.main([str(tmp_path / "missing")]) == 2
+
+
+# ---- a v3.0 dataset written by hand, the way other tools lay it out ------------------------
+
+
+def write_foreign_v30(root, lengths, fps=25, with_png_images=False):
+    """Two episodes in one data file and one mp4 that has a single keyframe at the start,
+    like a video concatenated by ffmpeg: episode 1 starts mid-GOP."""
+    import pyarrow as pa
+
+    (root / "meta/episodes/chunk-000").mkdir(parents=True)
+    (root / "data/chunk-000").mkdir(parents=True)
+    key = "observation.images.front"
+    features = {
+        "observation.state": {"dtype": "float32", "shape": [3], "names": ["x", "y", "z"]},
+        "next.done": {"dtype": "bool", "shape": [1], "names": None},
+        key: {"dtype": "video", "shape": [32, 32, 3], "names": ["height", "width", "channels"]},
+        **{
+            k: {"dtype": d, "shape": [1], "names": None}
+            for k, d in [
+                ("timestamp", "float32"),
+                ("frame_index", "int64"),
+                ("episode_index", "int64"),
+                ("index", "int64"),
+                ("task_index", "int64"),
+            ]
+        },
+    }
+    if with_png_images:
+        features["observation.images.wrist"] = {
+            "dtype": "image",
+            "shape": [16, 16, 3],
+            "names": ["height", "width", "channels"],
+        }
+    total = sum(lengths)
+    info = {
+        "codebase_version": "v3.0",
+        "robot_type": "koch",
+        "total_episodes": len(lengths),
+        "total_frames": total,
+        "total_tasks": 1,
+        "chunks_size": 1000,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 500,
+        "fps": fps,
+        "splits": {"train": f"0:{len(lengths)}"},
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+        "features": features,
+    }
+    (root / "meta/info.json").write_text(json.dumps(info))
+    pq.write_table(
+        pa.table({"task_index": [0], "__index_level_0__": ["fold the towel"]}),
+        root / "meta/tasks.parquet",
+    )
+    rng = np.random.default_rng(1)
+    state = rng.standard_normal((total, 3)).astype(np.float32)
+    episode_index = np.repeat(np.arange(len(lengths)), lengths)
+    frame_index = np.concatenate([np.arange(n) for n in lengths])
+    columns = {
+        "observation.state": pa.array(state.tolist(), pa.list_(pa.float32())),
+        "next.done": pa.array(np.concatenate([np.arange(n) == n - 1 for n in lengths])),
+        "timestamp": pa.array((frame_index / fps).astype(np.float32)),
+        "frame_index": pa.array(frame_index.astype(np.int64)),
+        "episode_index": pa.array(episode_index.astype(np.int64)),
+        "index": pa.array(np.arange(total, dtype=np.int64)),
+        "task_index": pa.array(np.zeros(total, dtype=np.int64)),
+    }
+    wrist = rng.integers(0, 256, (total, 16, 16, 3), dtype=np.uint8)
+    if with_png_images:
+        import io
+
+        from PIL import Image
+
+        blobs = []
+        for img in wrist:
+            buf = io.BytesIO()
+            Image.fromarray(img).save(buf, format="PNG")
+            blobs.append({"bytes": buf.getvalue(), "path": None})
+        columns["observation.images.wrist"] = pa.array(
+            blobs, pa.struct([("bytes", pa.binary()), ("path", pa.string())])
+        )
+    pq.write_table(pa.table(columns), root / "data/chunk-000/file-000.parquet", row_group_size=7)
+
+    levels = 20 + 5 * np.arange(total)  # grey level encodes the global frame number
+    video = root / f"videos/{key}/chunk-000/file-000.mp4"
+    video.parent.mkdir(parents=True)
+    with av.open(str(video), "w") as c:
+        stream = c.add_stream("libx264", rate=fps)
+        stream.width = stream.height = 32
+        stream.pix_fmt = "yuv420p"
+        stream.options = {"crf": "10", "g": "1000"}  # one keyframe for the whole file
+        for level in levels:
+            frame = av.VideoFrame.from_ndarray(np.full((32, 32, 3), level, np.uint8), "rgb24")
+            for packet in stream.encode(frame):
+                c.mux(packet)
+        for packet in stream.encode():
+            c.mux(packet)
+    starts = np.concatenate([[0], np.cumsum(lengths)])
+    rows = [
+        {
+            "episode_index": e,
+            "tasks": ["fold the towel"],
+            "length": n,
+            "data/chunk_index": 0,
+            "data/file_index": 0,
+            "dataset_from_index": int(starts[e]),
+            "dataset_to_index": int(starts[e + 1]),
+            f"videos/{key}/chunk_index": 0,
+            f"videos/{key}/file_index": 0,
+            f"videos/{key}/from_timestamp": float(starts[e] / fps),
+            f"videos/{key}/to_timestamp": float(starts[e + 1] / fps),
+            "meta/episodes/chunk_index": 0,
+            "meta/episodes/file_index": 0,
+        }
+        for e, n in enumerate(lengths)
+    ]
+    pq.write_table(pa.Table.from_pylist(rows), root / "meta/episodes/chunk-000/file-000.parquet")
+    return state, levels, wrist
+
+
+def test_reads_foreign_v30_with_mid_gop_episode_starts(tmp_path):
+    lengths = [11, 19, 6]
+    state, levels, _ = write_foreign_v30(tmp_path / "v30", lengths)
+    ds = LeRobotDataset(tmp_path / "v30")
+    assert ds.tasks == ["fold the towel"] and ds.cameras == ["front"] and ds.stats == {}
+    starts = np.concatenate([[0], np.cumsum(lengths)])
+    for e in (1, 2, 0):
+        got = ds.episode(e)
+        sl = slice(starts[e], starts[e + 1])
+        np.testing.assert_array_equal(got["observation.state"], state[sl])
+        assert got["next.done"].shape == (lengths[e], 1) and bool(got["next.done"][-1, 0])
+        means = got["observation.images.front"].reshape(lengths[e], -1).mean(axis=1)
+        assert np.abs(means - levels[sl]).max() < 2.0  # neighbours differ by 5
+        assert got["task"] == "fold the towel"
+
+
+def test_reads_images_embedded_in_parquet(tmp_path):
+    pytest.importorskip("PIL")
+    lengths = [5, 4]
+    _, _, wrist = write_foreign_v30(tmp_path / "v30", lengths, with_png_images=True)
+    ds = LeRobotDataset(tmp_path / "v30")
+    assert ds.cameras == ["front", "wrist"]
+    np.testing.assert_array_equal(
+        ds.episode(1)["observation.images.wrist"], wrist[5:]
+    )  # PNG: exact
+
+
+def test_integer_and_bool_features_round_trip(tmp_path):
+    features = {
+        "action": {"shape": (2,), "dtype": "float64", "names": ["x", "y"]},
+        "gripper_closed": {"shape": (1,), "dtype": "bool"},
+        "contacts": {"shape": (2, 3), "dtype": "int32"},
+    }
+    rng = np.random.default_rng(0)
+    frames = {
+        "action": rng.standard_normal((9, 2)),
+        "gripper_closed": rng.random(9) > 0.5,
+        "contacts": rng.integers(-5, 5, (9, 2, 3)).astype(np.int32),
+    }
+    with LeRobotWriter(tmp_path / "ds", fps=10, features=features) as w:
+        w.add_episode(frames, task="t")
+    ds = LeRobotDataset(tmp_path / "ds")
+    assert ds.features["action"]["names"] == ["x", "y"]
+    got = ds.episode(0)
+    np.testing.assert_array_equal(got["action"], frames["action"])
+    assert got["action"].dtype == np.float64
+    np.testing.assert_array_equal(got["gripper_closed"][:, 0], frames["gripper_closed"])
+    np.testing.assert_array_equal(got["contacts"], frames["contacts"])
+    assert ds.stats["contacts"]["mean"].shape == (2, 3)

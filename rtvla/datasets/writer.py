@@ -413,7 +413,10 @@ class LeRobotWriter:
         stats = {}
         for field in self._schema:
             parts = [
-                from_arrow(pq.read_table(p, columns=[field.name])[field.name])
+                from_arrow(
+                    pq.read_table(p, columns=[field.name])[field.name],
+                    self._dtype_shape(field.name)[1],
+                )
                 for p in self._data_files
             ]
             stats[field.name] = array_stats(np.concatenate(parts))
