@@ -310,9 +310,7 @@ def test_bad_input_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="image_shape"):
         LeRobotWriter(tmp_path / "x", fps=50, features={"a": (1,)}, cameras=["top"])
     with pytest.raises(ValueError, match="even"):
-        LeRobotWriter(
-            tmp_path / "y", fps=50, features={}, cameras=["c"], image_shape=(31, 32, 3)
-        ).add_episode({"observation.images.c": np.zeros((2, 31, 32, 3), np.uint8)}, "t")
+        LeRobotWriter(tmp_path / "y", fps=50, cameras=["c"], image_shape=(31, 32, 3))
     with pytest.raises(FileNotFoundError, match="not a LeRobot dataset"):
         LeRobotDataset(tmp_path)
 

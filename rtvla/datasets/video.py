@@ -144,7 +144,10 @@ def decode_frames(path: Path, from_timestamp: float, count: int, fps: float) -> 
         stream.thread_type = "AUTO"
         time_base = stream.time_base
         if from_timestamp > 0:
-            container.seek(int(from_timestamp / time_base), stream=stream, backward=True)
+            # a quarter frame late: float round-off can then never land before the keyframe
+            # that starts the episode (seeking goes to the keyframe at or before the target)
+            target = Fraction(from_timestamp + 0.25 / fps) / time_base
+            container.seek(int(target), stream=stream, backward=True)
         for n, frame in enumerate(container.decode(stream)):
             seconds = float(frame.pts * time_base) if frame.pts is not None else n / fps
             idx = round(seconds * fps) - first

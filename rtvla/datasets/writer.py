@@ -133,6 +133,10 @@ class LeRobotWriter:
             shape = tuple(int(s) for s in shape)
             if len(shape) != 3 or shape[2] != 3 or min(shape) <= 0:
                 raise ValueError(f"camera {cam!r}: image_shape must be (H, W, 3), got {shape}")
+            if shape[0] % 2 or shape[1] % 2:
+                raise ValueError(
+                    f"camera {cam!r}: yuv420p video needs an even H and W, got {shape}"
+                )
             shapes[key] = shape  # type: ignore[assignment]
         return shapes
 
