@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -28,6 +29,11 @@ class KinematicParams(BaseModel):
     initial: list[float] | None = None
     limit: float = Field(math.pi, gt=0, description="commands are clamped to +-limit")
     history_s: float = Field(2.0, gt=0)
+    stamp: Literal["true", "received"] = Field(
+        "true",
+        description="stamp states with their true acquisition time, or (like a naive driver) "
+        "with the time the host received them",
+    )
 
 
 class KinematicRobot(Robot):
@@ -92,10 +98,11 @@ class KinematicRobot(Robot):
         now = self.ctx.clock.now()
         t_true = now - self.params.feedback_delay.sample(self.rng)
         state = self.state_at(t_true)
+        reported = t_true if self.params.stamp == "true" else now
         return Observation(
-            stamp=t_true,
+            stamp=reported,
             state=state,
-            sensor_stamps={"state": t_true},
+            sensor_stamps={"state": reported},
             true_times={"state": t_true},
         )
 

@@ -27,20 +27,24 @@ class Collector:
         self.stats = stats
         self.latest: Observation | None = None
         self._seq = 0
-        self._waiters: list[tuple[float, asyncio.Future[Observation]]] = []
+        self._waiters: list[tuple[float, int, asyncio.Future[Observation]]] = []
         self.episode = 0
 
     def reset(self, episode: int) -> None:
         self.latest = None
         self.episode = episode
 
-    async def wait_for(self, received_after: float | None = None) -> Observation:
-        """The latest observation, or the first received at or after `received_after`."""
+    async def wait_for(
+        self, received_after: float | None = None, newer_than: int = -1
+    ) -> Observation:
+        """The latest observation received at or after `received_after` with a sequence number
+        above `newer_than`, waiting for the collector to take one if needed."""
+        after = received_after if received_after is not None else -1e300
         obs = self.latest
-        if obs is not None and (received_after is None or obs.received >= received_after):
+        if obs is not None and obs.received >= after and obs.seq > newer_than:
             return obs
         fut: asyncio.Future[Observation] = asyncio.get_running_loop().create_future()
-        self._waiters.append((received_after if received_after is not None else -1e300, fut))
+        self._waiters.append((after, newer_than, fut))
         return await fut
 
     async def observe_once(self) -> Observation:
@@ -49,13 +53,13 @@ class Collector:
         self._seq += 1
         self.latest = obs
         waiting, self._waiters = self._waiters, []
-        for after, fut in waiting:
+        for after, newer_than, fut in waiting:
             if fut.done():
                 continue
-            if obs.received >= after:
+            if obs.received >= after and obs.seq > newer_than:
                 fut.set_result(obs)
             else:
-                self._waiters.append((after, fut))
+                self._waiters.append((after, newer_than, fut))
         self.trace.observation(obs, self.episode)
         return obs
 

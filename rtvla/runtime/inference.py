@@ -74,10 +74,12 @@ class InferenceLoop:
 
     async def run(self) -> None:
         last_send: float | None = None
+        last_seq = -1  # never two requests from one observation
         while True:
             t_request = await self._wait_for_turn(last_send)
             fresh_after = t_request if self.strategy.fresh_observation else None
-            obs = await self.collector.wait_for(fresh_after)
+            obs = await self.collector.wait_for(fresh_after, newer_than=last_seq)
+            last_seq = obs.seq
             last_send = self.clock.now()
             try:
                 await self.request_once(obs)

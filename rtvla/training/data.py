@@ -89,11 +89,39 @@ class InMemoryEpisodes:
         return self._episodes[i]
 
 
-def open_dataset(root: str) -> EpisodeSource:
-    """A LeRobot dataset directory (v3.0 or v2.1) through `rtvla.datasets`."""
-    from rtvla.datasets import LeRobotDataset
+class LeRobotSource:
+    """A LeRobot dataset (v3.0 or v2.1, through `rtvla.datasets`) that loads only the state,
+    the actions and the cameras the model uses (no video decoding for state-only models)."""
 
-    return LeRobotDataset(root)
+    def __init__(self, root: str, cameras: Sequence[str] = ()) -> None:
+        from rtvla.datasets import LeRobotDataset
+
+        self.dataset = LeRobotDataset(root)
+        features = self.dataset.features
+        self.keys = [STATE, ACTION, *(IMAGE_PREFIX + c for c in cameras)]
+        missing = [k for k in self.keys if k not in features]
+        if missing:
+            raise ValueError(f"dataset {root} lacks {missing} (has {sorted(features)})")
+
+    @property
+    def num_episodes(self) -> int:
+        return self.dataset.num_episodes
+
+    @property
+    def fps(self) -> float:
+        return self.dataset.fps
+
+    @property
+    def stats(self) -> Mapping[str, Mapping[str, np.ndarray]]:
+        return self.dataset.stats
+
+    def episode(self, i: int) -> dict[str, Any]:
+        return self.dataset.episode(i, keys=self.keys)
+
+
+def open_dataset(root: str, cameras: Sequence[str] = ()) -> EpisodeSource:
+    """A LeRobot dataset directory (v3.0 or v2.1) through `rtvla.datasets`."""
+    return LeRobotSource(root, cameras)
 
 
 @dataclass

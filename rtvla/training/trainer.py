@@ -57,7 +57,7 @@ def build_source(config: TrainConfig) -> EpisodeSource:
             image_size=g.image_size,
             seed=g.seed,
         )
-    return open_dataset(str(d.root))
+    return open_dataset(str(d.root), config.model.cameras)
 
 
 def build_objective(config: TrainConfig) -> Objective:

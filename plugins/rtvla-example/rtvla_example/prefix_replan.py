@@ -1,0 +1,41 @@
+"""Execute a fixed prefix of every chunk, then replan.
+
+Unlike synchronous execution the robot does not stop: the next request is sent `lead` ticks
+before the executed prefix ends, and the new chunk replaces the buffer from its first tick not
+yet due, keeping only `execute` actions of it.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from rtvla.interfaces.strategy import Strategy
+from rtvla.runtime.buffer import ActionBuffer
+from rtvla.runtime.types import Chunk, Contribution, Observation, RequestPlan
+
+
+class PrefixReplanParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    execute: int = Field(20, ge=1, description="actions kept from each chunk")
+    lead: int = Field(5, ge=0, description="ticks before the prefix ends to request again")
+
+
+class PrefixReplanStrategy(Strategy):
+    Params = PrefixReplanParams
+
+    def earliest_request_tick(self, buffer: ActionBuffer) -> int | None:
+        last = buffer.last_tick()
+        return None if last is None else max(0, last + 1 - self.params.lead)
+
+    def plan(
+        self, obs: Observation, start_tick: int, buffer: ActionBuffer, delay_estimate: int
+    ) -> RequestPlan:
+        return RequestPlan(delay=delay_estimate, horizon=min(self.params.execute, self.ctx.horizon))
+
+    def merge(self, chunk: Chunk, buffer: ActionBuffer) -> None:
+        first = chunk.ready_tick - chunk.start_tick
+        last = min(chunk.horizon, first + self.params.execute)
+        buffer.clear_from(chunk.ready_tick)
+        for i in range(first, last):
+            buffer.put(chunk.tick_of(i), chunk.actions[i], (Contribution(chunk.chunk_id, i, 1.0),))

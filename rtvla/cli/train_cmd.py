@@ -1,0 +1,85 @@
+"""`rtvla train CONFIG`: train the flow policy and write checkpoints."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from rtvla import logs
+from rtvla.cli.common import fail
+from rtvla.config.loading import ConfigError, apply_overrides, load_raw
+from rtvla.interfaces.base import ParamsError, format_validation_error
+from rtvla.plugins.registry import PluginError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train", help="train the flow policy")
+    p.add_argument("config", help="YAML training config (see configs/train_*.yaml)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set optimizer.lr=1e-4 (repeatable)",
+    )
+    p.add_argument("--steps", type=int, help="override steps")
+    p.add_argument("--out", type=Path, metavar="DIR", help="override out_dir")
+    p.add_argument("--dataset", metavar="DIR", help="train on this LeRobot dataset")
+    p.add_argument(
+        "--resume",
+        metavar="CKPT",
+        help="continue from a checkpoint ('auto': OUT_DIR/last.pt if it exists)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=handle)
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    extra = list(args.overrides)
+    if args.steps is not None:
+        extra.append(f"steps={args.steps}")
+    if args.out is not None:
+        extra.append(f"out_dir={args.out}")
+    if args.dataset is not None:
+        extra += ["dataset.kind=lerobot", f"dataset.root={args.dataset}"]
+    if args.no_progress:
+        extra.append("progress=false")
+    return extra
+
+
+def handle(args: argparse.Namespace) -> int:
+    from rtvla.training.checkpoint import CheckpointError
+    from rtvla.training.config import TrainConfig
+
+    try:
+        raw = apply_overrides(load_raw(args.config), _overrides(args))
+        config = TrainConfig.model_validate(raw)
+    except ConfigError as exc:
+        return fail(str(exc))
+    except ValidationError as exc:
+        return fail(format_validation_error(exc, ""))
+    logs.configure("console", "info")
+    from rtvla.training.trainer import Trainer
+
+    resume = args.resume
+    if resume == "auto":
+        last = Path(config.out_dir) / "last.pt"
+        resume = last if last.exists() else None
+    try:
+        trainer = Trainer(config, resume=resume)
+    except (CheckpointError, PluginError, ParamsError, ValueError, FileNotFoundError) as exc:
+        return fail(str(exc))
+    print(
+        f"train {config.name}: {trainer.model.num_parameters() / 1e6:.2f} M parameters, "
+        f"{len(trainer.train_data)} training frames, objective {config.objective.name}, "
+        f"steps {trainer.step}..{config.steps}"
+    )
+    result = trainer.run()
+    last = result.history[-1] if result.history else {}
+    metrics = ", ".join(f"{k} {v:.4f}" for k, v in last.items() if k not in ("step",))
+    print(f"done: step {result.step}, {result.steps_per_s:.2f} steps/s; {metrics}")
+    print(f"checkpoint: {result.checkpoint}")
+    return 0
