@@ -285,6 +285,7 @@ def test_bad_input_is_a_clear_error(tmp_path):
             "observation.images.top: expected uint8",
         ),
         "text": ({**good, "action": np.array([["a"] * 14] * 5)}, "action: expected numbers"),
+        "scalar": ({**good, "reward": 1.0}, "scalars"),
     }
     for name, (frames, pattern) in cases.items():
         with pytest.raises(ValueError, match=pattern):
@@ -628,6 +629,8 @@ def test_integer_and_bool_features_round_trip(tmp_path):
         "contacts": rng.integers(-5, 5, (9, 2, 3)).astype(np.int32),
     }
     with LeRobotWriter(tmp_path / "ds", fps=10, features=features) as w:
+        with pytest.raises(ValueError, match="contacts: float values for a int32 feature"):
+            w.add_episode({**frames, "contacts": frames["contacts"] + 0.5}, task="t")
         w.add_episode(frames, task="t")
     ds = LeRobotDataset(tmp_path / "ds")
     assert ds.features["action"]["names"] == ["x", "y"]

@@ -174,7 +174,8 @@ class LeRobotWriter:
     ) -> int:
         """Validate and append one episode; returns its episode index.
 
-        `frames` holds every declared feature as (T, *shape), every camera as
+        `frames` holds every declared feature as (T, *shape) (stored in the declared dtype,
+        float32 unless declared otherwise; a (1,) feature may be given as (T,)), every camera as
         `observation.images.<name>` (T, H, W, 3) uint8 (an array or a list of frames), and
         optionally `timestamp` (T,) in seconds from the episode start (default k / fps).
         `metadata` adds scalar columns (e.g. `success`) to this episode's row in
@@ -208,6 +209,9 @@ class LeRobotWriter:
             raise ValueError(
                 "episode frames do not match the declared features: " + "; ".join(parts)
             )
+        no_length = [k for k, v in frames.items() if not hasattr(v, "__len__")]
+        if no_length:
+            raise ValueError(f"{no_length}: expected per-frame arrays, got scalars")
         lengths = {key: len(frames[key]) for key in frames}
         length = next(iter(lengths.values()))
         if len(set(lengths.values())) != 1:
@@ -220,6 +224,8 @@ class LeRobotWriter:
             arr = np.asarray(frames[name])
             if arr.dtype.kind not in "fiub":
                 raise ValueError(f"{name}: expected numbers, got dtype {arr.dtype}")
+            if arr.dtype.kind == "f" and np.dtype(spec.dtype).kind != "f":
+                raise ValueError(f"{name}: float values for a {spec.dtype} feature would truncate")
             if spec.shape == (1,) and arr.shape == (length,):
                 arr = arr.reshape(length, 1)
             if arr.shape != (length, *spec.shape):
