@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -64,8 +65,8 @@ def test_schedule_warms_up_then_decays_to_the_end_value():
     c = OptimizerConfig(lr=1e-3, end_lr=1e-4, warmup_steps=10)
     lrs = [learning_rate(s, c, 110) for s in range(111)]
     assert lrs[0] == pytest.approx(1e-4) and lrs[9] == pytest.approx(1e-3)
-    assert all(b >= a for a, b in zip(lrs[:10], lrs[1:10], strict=False))
-    assert all(b <= a + 1e-15 for a, b in zip(lrs[10:], lrs[11:], strict=False))
+    assert all(b >= a for a, b in itertools.pairwise(lrs[:10]))
+    assert all(b <= a + 1e-15 for a, b in itertools.pairwise(lrs[10:]))
     assert lrs[60] == pytest.approx(1e-4 + 0.9e-3 * 0.5)
     assert lrs[110] == pytest.approx(1e-4)
 
