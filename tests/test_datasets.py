@@ -32,7 +32,7 @@ def make_episode(length: int, seed: int, cameras=CAMERAS) -> dict[str, np.ndarra
         "observation.state": rng.standard_normal((length, 14)).astype(np.float32),
         "action": rng.standard_normal((length, 14)).astype(np.float32),
         "reward": rng.random(length).astype(np.float32),
-        "timestamp": (np.arange(length) / 50 + rng.random(length) * 1e-3).astype(np.float32),
+        "timestamp": (np.arange(length) / 50 + rng.random(length) * 5e-5).astype(np.float32),
     }
     for i, cam in enumerate(cameras):
         frames[f"observation.images.{cam}"] = smooth_frames(length, seed * 10 + i)
@@ -286,6 +286,7 @@ def test_bad_input_is_a_clear_error(tmp_path):
         ),
         "text": ({**good, "action": np.array([["a"] * 14] * 5)}, "action: expected numbers"),
         "scalar": ({**good, "reward": 1.0}, "scalars"),
+        "off-grid time": ({**good, "timestamp": np.arange(5) / 50 + 0.01}, "k / fps"),
     }
     for name, (frames, pattern) in cases.items():
         with pytest.raises(ValueError, match=pattern):

@@ -35,6 +35,7 @@ _RESERVED_EPISODE_COLUMNS = {
     "dataset_to_index",
 }
 MetaValue = bool | int | float | str
+TIMESTAMP_TOLERANCE_S = 1e-4  # LeRobot's default tolerance when it checks frame timestamps
 
 
 class _VideoSlot:
@@ -177,7 +178,8 @@ class LeRobotWriter:
         `frames` holds every declared feature as (T, *shape) (stored in the declared dtype,
         float32 unless declared otherwise; a (1,) feature may be given as (T,)), every camera as
         `observation.images.<name>` (T, H, W, 3) uint8 (an array or a list of frames), and
-        optionally `timestamp` (T,) in seconds from the episode start (default k / fps).
+        optionally `timestamp` (T,): k / fps from the episode start, within 1e-4 s (the
+        default when omitted).
         `metadata` adds scalar columns (e.g. `success`) to this episode's row in
         meta/episodes.
         """
@@ -258,6 +260,16 @@ class LeRobotWriter:
             if timestamp.dtype.kind not in "fiu" or timestamp.reshape(-1).shape != (length,):
                 raise ValueError(f"timestamp: expected ({length},) seconds, got {timestamp.shape}")
             timestamp = timestamp.reshape(length).astype(np.float32)
+            grid = np.arange(length) / self.fps
+            off = np.abs(timestamp.astype(np.float64) - grid)
+            if off.max() > TIMESTAMP_TOLERANCE_S + np.spacing(np.float32(grid[-1])):
+                k = int(off.argmax())
+                raise ValueError(
+                    f"timestamp[{k}] = {timestamp[k]:.6f} s, expected {grid[k]:.6f} s: frame "
+                    f"timestamps must be k / fps from the episode start (LeRobot finds video "
+                    f"frames by them); store other clocks as an extra feature, e.g. "
+                    f"features={{'observation.time': (1,)}}"
+                )
         else:
             timestamp = (np.arange(length) / self.fps).astype(np.float32)
         return length, values, images, timestamp
