@@ -463,6 +463,7 @@ def test_inspect_summarises_and_checks(tmp_path, capsys):
     assert ds_inspect.main([str(root), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["cameras"]["observation.images.top"]["files"] == 1
+    assert summary["cameras"]["observation.images.top"]["frames"] == 10
 
     # a damaged video is caught by --check
     (root / "videos/observation.images.top/chunk-000/file-000.mp4").write_bytes(b"not a video")

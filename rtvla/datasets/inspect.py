@@ -15,9 +15,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import av
 import numpy as np
 
 from rtvla.datasets.reader import LeRobotDataset
+from rtvla.datasets.video import probe
 
 
 def _size_mb(paths: list[Path]) -> float:
@@ -43,10 +45,17 @@ def summary(ds: LeRobotDataset) -> dict[str, Any]:
         info = ft.get("info") or ft.get("video_info") or {}
         videos = ds.root / "videos"  # v3.0: videos/<key>/chunk-*/; v2.x: videos/chunk-*/<key>/
         files = sorted(set(videos.glob(f"{key}/*/*.mp4")) | set(videos.glob(f"*/{key}/*.mp4")))
+        probes = []
+        for f in files:
+            try:
+                probes.append(probe(f))
+            except (av.error.FFmpegError, IndexError):  # unreadable: --check reports it
+                probes.append({"codec": None, "frames": 0})
         cameras[key] = {
             "shape": list(ft["shape"]),
-            "codec": info.get("video.codec"),
+            "codec": info.get("video.codec") or next((p["codec"] for p in probes), None),
             "files": len(files),
+            "frames": sum(p["frames"] for p in probes),
             "size_mb": round(_size_mb(files), 3),
         }
     data_files = sorted((ds.root / "data").rglob("*.parquet"))
@@ -92,7 +101,7 @@ def _print_summary(s: dict[str, Any]) -> None:
         for key, cam in s["cameras"].items():
             print(
                 f"  {key:<36} {tuple(cam['shape'])!s:<14} {cam['codec']}  "
-                f"{cam['files']} file(s), {cam['size_mb']} MB"
+                f"{cam['files']} file(s), {cam['frames']} frames, {cam['size_mb']} MB"
             )
     print(f"data: {s['data_files']['count']} parquet file(s), {s['data_files']['size_mb']} MB")
 
