@@ -149,8 +149,12 @@ def decode_frames(path: Path, from_timestamp: float, count: int, fps: float) -> 
             target = Fraction(from_timestamp + 0.25 / fps) / time_base
             container.seek(int(target), stream=stream, backward=True)
         for n, frame in enumerate(container.decode(stream)):
-            seconds = float(frame.pts * time_base) if frame.pts is not None else n / fps
-            idx = round(seconds * fps) - first
+            if frame.pts is not None:
+                idx = round(float(frame.pts * time_base) * fps) - first
+            elif from_timestamp == 0:
+                idx = n  # unstamped frames can only be counted from the file start
+            else:
+                raise ValueError(f"{path}: frames carry no timestamps, cannot seek to an episode")
             if idx < 0:
                 continue
             if idx >= count:
