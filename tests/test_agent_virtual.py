@@ -127,10 +127,12 @@ def test_misalignment_shows_in_trace(tmp_path):
     """A driver that stamps states when received (not when acquired) misplaces every chunk by
     its feedback delay: each new chunk restarts from where the robot was, so the published
     motion falls behind the policy's intent. With true stamps it keeps pace."""
-    delay = {"feedback_delay": {"kind": "fixed", "mean_ms": 120.0},
-             "command_delay": {"kind": "off"}, "tau_s": 0.005}
+    delay = {
+        "feedback_delay": {"kind": "fixed", "mean_ms": 120.0},
+        "command_delay": {"kind": "off"},
+        "tau_s": 0.005,
+    }
     run_agent(tmp_path / "true", duration_s=3.0, robot={"params": {**delay, "stamp": "true"}})
-    run_agent(tmp_path / "naive", duration_s=3.0,
-              robot={"params": {**delay, "stamp": "received"}})
+    run_agent(tmp_path / "naive", duration_s=3.0, robot={"params": {**delay, "stamp": "received"}})
     assert _realized_speed(tmp_path / "true") > 0.95
     assert _realized_speed(tmp_path / "naive") < 0.8

@@ -88,7 +88,7 @@ class Publisher:
     async def run(self, until: float | None = None) -> None:
         """Publish until stopped; with `until`, ticks due at or after it are not published."""
         timer = self.clock.timer()
-        tick = self.grid.first_tick_at_or_after(self.clock.now())
+        tick = max(0, self.grid.first_tick_at_or_after(self.clock.now()))  # tick 0 is t0
         if self.buffer.last_published_tick is not None:
             tick = max(tick, self.buffer.last_published_tick + 1)
         try:

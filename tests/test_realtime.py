@@ -1,0 +1,77 @@
+"""A short real-time run: rate, lateness on every tick, status endpoint during the run."""
+
+import json
+import threading
+import time
+import urllib.request
+
+import pytest
+
+from rtvla.runtime.agent import Agent
+from tests.helpers import make_config, trace
+
+
+def _get(url: str) -> tuple[int, str]:
+    with urllib.request.urlopen(url, timeout=5) as resp:
+        return resp.status, resp.read().decode()
+
+
+@pytest.mark.parametrize("executor", ["thread", "process"])
+def test_real_time_run_with_status_endpoint(tmp_path, executor):
+    config = make_config(
+        duration_s=3.0,
+        clock={"kind": "real", "start_delay_s": 0.1},
+        status={"enabled": True, "port": 0},
+        executor={"kind": executor},
+        policy={"params": {"compute_ms": 5.0}},
+    )
+    agent = Agent(config, run_dir=tmp_path)
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(r=agent.run()))
+    thread.start()
+    try:
+        deadline = time.monotonic() + 10
+        while agent.status_url is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert agent.status_url is not None
+        code, body = _get(agent.status_url + "/healthz")
+        assert code == 200
+        while time.monotonic() < deadline:  # a process executor takes a moment to spawn
+            code, body = _get(agent.status_url + "/status")
+            status = json.loads(body)
+            if status["ticks_published"] > 10:
+                break
+            time.sleep(0.1)
+        assert status["clock"] == "real" and status["strategy"] == "naive_async"
+        assert status["ticks_published"] > 0
+        for key in (
+            "sampler",
+            "robot",
+            "policy",
+            "uptime_s",
+            "publish_lateness_ms",
+            "inference_latency_ms",
+            "chunks_received",
+            "buffer_depth",
+            "holds",
+            "errors",
+        ):
+            assert key in status
+        assert set(status["publish_lateness_ms"]) == {"p50", "p99", "max"}
+        code, metrics = _get(agent.status_url + "/metrics")
+        assert "rtvla_ticks_published_total" in metrics
+        assert 'rtvla_publish_lateness_ms{quantile="p99"}' in metrics
+    finally:
+        thread.join(timeout=20)
+    assert not thread.is_alive()
+    summary = result["r"].summary
+    actions = trace(tmp_path)["actions"]
+    expected = 3.0 * 50
+    # Count within 5%: missed ticks (process pauses) are skipped, not replayed.
+    assert abs(summary["ticks_published"] - expected) <= 0.05 * expected
+    assert summary["ticks_published"] + summary["missed_ticks"] == expected
+    assert len(actions) == summary["ticks_published"]
+    assert all(a["lateness"] is not None and a["lateness"] >= 0 for a in actions)
+    ticks = [a["tick"] for a in actions]
+    assert ticks == sorted(set(ticks))
+    assert summary["chunks_received"] > 5
