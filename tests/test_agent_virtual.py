@@ -1,5 +1,7 @@
 """The full agent in virtual time: kinematic robot, scripted policy, sync and naive_async."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -93,7 +95,7 @@ def test_sync_stops_infers_and_executes_whole_prefix(tmp_path):
         assert len(items) == 10 or cid == max(by_chunk)
     requests = t["requests"]
     due = {a["tick"]: a["due"] for a in t["actions"]}
-    for prev, nxt in zip(requests, requests[1:], strict=False):
+    for prev, nxt in itertools.pairwise(requests):
         last_tick = chunks[prev["chunk"]]["ready_tick"] + 9
         # The next request waits until the previous prefix is done, then observes afresh.
         assert nxt["sent"] >= due[last_tick]
