@@ -6,7 +6,7 @@ seed: 0
 out_dir: checkpoints/train_images
 steps: 6000
 batch_size: 16
-torch_threads: 2
+torch_threads: 1  # 2 threads thrash when anything else runs on a 2-core machine
 dataset:
   kind: generated
   generated: {episodes: 24, length: 200, image_size: 64}

@@ -8,7 +8,7 @@ seed: 0
 out_dir: checkpoints/train_state
 steps: 6000
 batch_size: 16
-torch_threads: 2
+torch_threads: 1  # 2 threads thrash when anything else runs on a 2-core machine
 dataset:
   kind: generated
   generated: {episodes: 40, length: 200}

@@ -70,8 +70,9 @@ class ActionExpert(nn.Module):
         kv: list[tuple[torch.Tensor, torch.Tensor]],
         prefix_mask: torch.Tensor,
     ) -> torch.Tensor:
-        """x (B, H, D), t, s, channel (B, H) -> velocity (B, H, D)."""
+        """x (B, H, D); t, s, channel (B, H), or (B, 1) when equal for all tokens -> v (B, H, D)."""
         w = self.config.width
+        t, s = torch.broadcast_tensors(t, s)
         temb = torch.cat([time_embedding(t, w), time_embedding(t - s, w)], dim=-1)
         cond = torch.nn.functional.silu(
             self.time_mlp(temb.to(x.dtype)) + self.channel_proj(channel.unsqueeze(-1))

@@ -58,15 +58,19 @@ class PrefixCache:
 
 
 def _per_token(value: float | torch.Tensor, b: int, h: int, like: torch.Tensor) -> torch.Tensor:
+    """A time (or channel) as (B, 1) when it is the same for every token, else (B, H).
+
+    (B, 1) lets the expert compute its time conditioning once per example, not per token.
+    """
     v = torch.as_tensor(value, dtype=like.dtype, device=like.device)
     if v.ndim == 0:
-        return v.expand(b, h)
+        return v.expand(b, 1)
     if v.ndim == 1:
         if v.shape[0] not in (1, b):
             raise ValueError(f"time of shape {tuple(v.shape)} does not match batch {b}")
-        return v.view(-1, 1).expand(b, h)
-    if v.ndim == 2 and v.shape[1] == h and v.shape[0] in (1, b):
-        return v.expand(b, h)
+        return v.view(-1, 1).expand(b, 1)
+    if v.ndim == 2 and v.shape[1] in (1, h) and v.shape[0] in (1, b):
+        return v.expand(b, v.shape[1])
     raise ValueError(f"time of shape {tuple(v.shape)} is neither scalar, (B,) nor (B, {h})")
 
 
@@ -99,7 +103,7 @@ class FlowPolicyModel(nn.Module):
         tt = _per_token(t, b, h, x)
         ss = _per_token(s, b, h, x)
         ch = (
-            torch.zeros(b, h, dtype=x.dtype, device=x.device)
+            torch.zeros(b, 1, dtype=x.dtype, device=x.device)
             if channel is None
             else (_per_token(channel, b, h, x))
         )
