@@ -202,3 +202,45 @@ def test_trains_from_a_lerobot_dataset(tmp_path):
     assert result.step == 3 and np.isfinite(result.history[-1]["val_loss"])
     with pytest.raises(ValueError, match="lacks"):
         open_dataset(str(tmp_path / "ds"), cameras=["wrist"])
+
+
+def test_train_then_run_the_checkpoint_with_the_shipped_configs(tmp_path, capsys):
+    out = tmp_path / "ckpt"
+    assert (
+        main(
+            [
+                "train",
+                "configs/train_state.yaml",
+                "--steps",
+                "2",
+                "--out",
+                str(out),
+                "--no-progress",
+                "--set",
+                "dataset.generated.episodes=5",
+                "--set",
+                "dataset.val_episodes=1",
+                "--set",
+                "validation.windows=16",
+                "--set",
+                "validation.samplers=[]",
+            ]
+        )
+        == 0
+    )
+    code = main(
+        [
+            "run",
+            "configs/run_flow_kinematic.yaml",
+            "--no-status",
+            "--duration",
+            "1.5",
+            "--out",
+            str(tmp_path / "run"),
+            "--set",
+            f"policy.params.checkpoint={out / 'last.pt'}",
+        ]
+    )
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "policy flow" in text and "errors 0" in text
