@@ -11,6 +11,7 @@ GROUPS: dict[str, str] = {
     "objectives": "rtvla.objectives",
     "robots": "rtvla.robots",
     "policies": "rtvla.policies",
+    "sampler_hooks": "rtvla.sampler_hooks",
 }
 
 

@@ -32,7 +32,7 @@ from rtvla.training.checkpoint import load_checkpoint
 
 log = structlog.get_logger("rtvla.policies.flow")
 
-HOOKS_GROUP = "rtvla.sampler_hooks"
+HOOKS_GROUP = "sampler_hooks"
 
 
 class FlowParams(BaseModel):
@@ -162,7 +162,8 @@ class FlowPolicy(PolicyBackend):
             )
         if name not in self.hooks:
             raise PluginError(
-                f"no {HOOKS_GROUP} plugin named {name!r}; available: {sorted(self.hooks) or 'none'}"
+                f"no rtvla.sampler_hooks plugin named {name!r}; "
+                f"available: {sorted(self.hooks) or 'none'}"
             )
         cls = self.hooks[name]
         return cls(validate_params(cls, raw, "sampler_hooks.params"), ctx)
