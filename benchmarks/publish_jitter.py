@@ -1,0 +1,287 @@
+"""Publication lateness while a torch model infers back-to-back on the CPU.
+
+Conditions, each in its own fresh process, interleaved round-robin in the same run:
+- floor: a bare `time.sleep` deadline loop in an otherwise idle process (the noise floor);
+- baseline: a publisher thread using `time.sleep` beside a torch inference thread in the same
+  process (the design of the report's client);
+- rtvla-thread / rtvla-process / rtvla-pinned: rtvla's agent (uvloop, timerfd publisher,
+  trace on) with the flow policy computing in a worker thread, in a worker process, or in a
+  worker process pinned to the last CPU with one torch thread.
+
+Every condition publishes at the same rate for the same time and the torch conditions run the
+same model (the `flow` policy, 10 Euler NFE). The machine pauses processes at times, so the
+targets are ratios within one run: rtvla's p99 lateness and missed ticks at most 1.2x the floor's
+and at most half the baseline's.
+
+    python benchmarks/publish_jitter.py [--seconds 5] [--repeats 2] [--rates 50 200 500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-process", "rtvla-pinned"]
+
+
+# --- the model --------------------------------------------------------------------------
+
+
+def make_checkpoint(path: Path, width: int, layers: int) -> Path:
+    import torch
+
+    from rtvla.model.config import FlowModelConfig
+    from rtvla.model.normalize import Normalizer
+    from rtvla.model.policy import FlowPolicyModel
+    from rtvla.training.checkpoint import Checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    cfg = FlowModelConfig(width=width, expert_layers=layers)
+    model = FlowPolicyModel(cfg)
+    return save_checkpoint(path, Checkpoint(cfg, Normalizer.identity(14, 14), model.state_dict()))
+
+
+def build_flow_policy(checkpoint: Path, torch_threads: int | None = None):
+    from rtvla.interfaces.policy import PolicySpec
+    from rtvla.runtime.factory import build_policy
+
+    params = {"checkpoint": str(checkpoint), "torch_threads": torch_threads}
+    return build_policy("flow", params, "euler", {"steps": 10}, PolicySpec(14, 14, 0.02))
+
+
+def a_request(i: int):
+    from rtvla.runtime.types import PolicyRequest, RequestPlan
+
+    state = np.sin(np.arange(14) + i * 0.1)
+    return PolicyRequest(i, state, {}, "transfer the cube", RequestPlan(0, 50), noise_seed=i)
+
+
+# --- the workers (each runs in its own process) -----------------------------------------
+
+
+def deadline_loop(rate: float, seconds: float, stop: threading.Event | None = None):
+    """A `time.sleep` publisher to absolute deadlines; returns lateness (s) and missed ticks."""
+    period = 1.0 / rate
+    t0 = time.monotonic() + 0.05
+    n_ticks = int(seconds * rate)
+    lateness, missed, k = [], 0, 0
+    while k < n_ticks:
+        due = t0 + k * period
+        delay = due - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        now = time.monotonic()
+        latest = int((now - t0) / period)
+        if latest > k:  # woke past the next tick: skip the passed ones
+            missed += min(latest, n_ticks) - k
+            k = latest
+            if k >= n_ticks:
+                break
+            due = t0 + k * period
+        lateness.append(now - due)
+        k += 1
+    return lateness, missed
+
+
+def worker_floor(rate: float, seconds: float, checkpoint: Path) -> dict:
+    lateness, missed = deadline_loop(rate, seconds)
+    return {"lateness": lateness, "missed": missed, "inferences": 0}
+
+
+def worker_baseline(rate: float, seconds: float, checkpoint: Path) -> dict:
+    policy = build_flow_policy(checkpoint)
+    policy.infer(a_request(0))  # warm up
+    stop = threading.Event()
+    count = [0]
+
+    def infer_forever():
+        i = 0
+        while not stop.is_set():
+            policy.infer(a_request(i))
+            i += 1
+            count[0] += 1
+
+    thread = threading.Thread(target=infer_forever, daemon=True)
+    thread.start()
+    lateness, missed = deadline_loop(rate, seconds)
+    stop.set()
+    thread.join()
+    return {"lateness": lateness, "missed": missed, "inferences": count[0]}
+
+
+def worker_rtvla(rate: float, seconds: float, checkpoint: Path, executor: dict) -> dict:
+    from rtvla.config.loading import validate
+    from rtvla.runtime.agent import Agent
+
+    with tempfile.TemporaryDirectory() as tmp:
+        config = validate(
+            {
+                "name": "jitter",
+                "duration_s": seconds,
+                "clock": {"kind": "real", "start_delay_s": 0.05},
+                "rates": {"observation_hz": 30, "inference_hz": None, "publish_hz": rate},
+                "robot": {"name": "kinematic", "params": {"dof": 14}},
+                "policy": {"name": "flow", "params": {"checkpoint": str(checkpoint)}},
+                "strategy": {"name": "naive_async"},
+                "sampler": {"name": "euler", "params": {"steps": 10}},
+                "executor": executor,
+                "status": {"enabled": False},
+                "log": {"level": "warning"},
+            }
+        )
+        agent = Agent(config, run_dir=Path(tmp) / "run")
+        result = agent.run()
+    s = agent.stats
+    return {
+        "lateness": s.publish_lateness,
+        "missed": s.missed_ticks,
+        "inferences": s.chunks_received,
+        "stop": result.stop_reason,
+    }
+
+
+def run_worker(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict:
+    last_cpu = max(os.sched_getaffinity(0))
+    if condition == "floor":
+        return worker_floor(rate, seconds, checkpoint)
+    if condition == "baseline":
+        return worker_baseline(rate, seconds, checkpoint)
+    executors = {
+        "rtvla-thread": {"kind": "thread"},
+        "rtvla-process": {"kind": "process"},
+        "rtvla-pinned": {"kind": "process", "torch_threads": 1, "cpus": [last_cpu]},
+    }
+    return worker_rtvla(rate, seconds, checkpoint, executors[condition])
+
+
+# --- the driver -------------------------------------------------------------------------
+
+
+def stats(lateness: list[float], missed: int) -> dict:
+    arr = np.asarray(lateness) * 1000.0
+    return {
+        "p50_ms": float(np.percentile(arr, 50)),
+        "p99_ms": float(np.percentile(arr, 99)),
+        "max_ms": float(arr.max()),
+        "missed": int(missed),
+        "ticks": int(arr.size),
+    }
+
+
+def spawn(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict:
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        condition,
+        "--rate",
+        str(rate),
+        "--seconds",
+        str(seconds),
+        "--checkpoint",
+        str(checkpoint),
+    ]
+    out = subprocess.run(
+        cmd, capture_output=True, text=True, check=False, timeout=seconds * 10 + 60
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"{condition} at {rate} Hz failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0, 500.0])
+    ap.add_argument("--conditions", nargs="+", default=CONDITIONS, choices=CONDITIONS)
+    ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--layers", type=int, default=4)
+    ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--rate", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--checkpoint", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+
+    if args.worker:
+        result = run_worker(args.worker, args.rate, args.seconds, args.checkpoint)
+        print(json.dumps(result))
+        return 0
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt = make_checkpoint(Path(tmp) / "bench.pt", args.width, args.layers)
+        policy = build_flow_policy(ckpt)
+        policy.infer(a_request(0))
+        times = []
+        for i in range(10):
+            t = time.perf_counter()
+            policy.infer(a_request(i))
+            times.append(time.perf_counter() - t)
+        print(
+            f"model: flow width {args.width} x {args.layers} expert layers, 10 NFE, "
+            f"{np.median(times) * 1e3:.1f} ms per call alone; CPUs {os.cpu_count()}"
+        )
+        pooled: dict[tuple[float, str], dict] = {}
+        for rep in range(args.repeats):
+            for rate in args.rates:
+                for cond in args.conditions:
+                    r = spawn(cond, rate, args.seconds, ckpt)
+                    slot = pooled.setdefault(
+                        (rate, cond), {"lateness": [], "missed": 0, "inferences": 0}
+                    )
+                    slot["lateness"] += r["lateness"]
+                    slot["missed"] += r["missed"]
+                    slot["inferences"] += r["inferences"]
+                    print(
+                        f"  rep {rep} {rate:>5.0f} Hz {cond:<14} p99 "
+                        f"{stats(r['lateness'], r['missed'])['p99_ms']:7.3f} ms",
+                        flush=True,
+                    )
+
+    rows = []
+    header = (
+        f"{'rate':>6} {'condition':<14} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
+        f"{'missed':>7} {'infer/s':>8} {'p99/floor':>10} {'p99/base':>9}"
+    )
+    print("\n" + header)
+    print("-" * len(header))
+    for rate in args.rates:
+        floor = stats(**_kw(pooled[(rate, "floor")])) if (rate, "floor") in pooled else None
+        base = stats(**_kw(pooled[(rate, "baseline")])) if (rate, "baseline") in pooled else None
+        for cond in args.conditions:
+            slot = pooled[(rate, cond)]
+            s = stats(**_kw(slot))
+            s["infer_per_s"] = slot["inferences"] / (args.seconds * args.repeats)
+            s["p99_vs_floor"] = s["p99_ms"] / floor["p99_ms"] if floor else None
+            s["p99_vs_baseline"] = s["p99_ms"] / base["p99_ms"] if base else None
+            rows.append({"rate_hz": rate, "condition": cond, **s})
+            print(
+                f"{rate:>6.0f} {cond:<14} {s['p50_ms']:8.3f} {s['p99_ms']:8.3f} "
+                f"{s['max_ms']:8.2f} {s['missed']:7d} {s['infer_per_s']:8.1f} "
+                f"{_ratio(s['p99_vs_floor']):>10} {_ratio(s['p99_vs_baseline']):>9}"
+            )
+    print("\ntargets: rtvla p99 and missed <= 1.2x floor and <= 0.5x baseline")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+def _kw(slot: dict) -> dict:
+    return {"lateness": slot["lateness"], "missed": slot["missed"]}
+
+
+def _ratio(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f}x"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
