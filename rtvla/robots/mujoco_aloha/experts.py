@@ -21,6 +21,13 @@ from rtvla.robots.mujoco_aloha.scene import START_ARM_POSE
 from rtvla.robots.mujoco_aloha.tasks import TaskDef
 
 CONTROL_HZ = 50.0
+LEFT_BASE = np.array([-0.469, 0.5])  # the arms' bases in the world (xy)
+RIGHT_BASE = np.array([0.469, 0.5])
+
+
+def _heading(base: np.ndarray, target: np.ndarray) -> float:
+    """The yaw that points a gripper from an arm's base towards a target (xy)."""
+    return float(np.arctan2(target[1] - base[1], target[0] - base[0]))
 
 
 def rot_zyx(yaw: float, pitch: float, roll: float) -> np.ndarray:
@@ -137,7 +144,8 @@ class ExpertPlanner:
         half = (self.condition.half_size or (0.02, 0.02, 0.02))[2]
         cube = np.array([objects[0, 0], objects[0, 1], half])
         pick_pitch = np.deg2rad(60)
-        pick = rot_zyx(np.pi, pick_pitch, 0.0)
+        # The gripper heads where the waist points it (a cube's yaw does not matter).
+        pick = rot_zyx(_heading(RIGHT_BASE, cube), pick_pitch, 0.0)
         # Grasp point height: fingertips (0.034 m beyond it) ~6 mm above the table.
         gp_z = max(half, 0.006 + 0.034 * np.sin(pick_pitch))
         grasp = np.array([cube[0], cube[1], gp_z]) + j.vec(0.002, 0.002, 0.0)
@@ -145,17 +153,18 @@ class ExpertPlanner:
         held = np.array([0.0, 0.0, half - gp_z])  # cube centre relative to the grasp point
         handover = rot_zyx(0.0, 0.0, np.pi / 2)
         t = j.times([1.8, 2.6, 3.4, 4.0, 4.4, 5.2, 6.2, 7.2, 8.0], 0.05)
+        carry = rot_zyx(_heading(RIGHT_BASE, meet), pick_pitch, 0.0)
         right = [
             self._start_wp(1),
             Waypoint(t[0], grasp + _v(0, 0, 0.08), pick, 1.0),
             Waypoint(t[1], grasp, pick, 1.0),
             Waypoint(t[2], grasp, pick, 0.0),
-            Waypoint(t[3], meet + _v(0.05, 0, 0), pick, 0.0),
-            Waypoint(t[4], meet, pick, 0.0),
-            Waypoint(t[6], meet, pick, 0.0),
-            Waypoint(t[6] + 0.4, meet, pick, 1.0),
-            Waypoint(t[7], meet + _v(0.1, 0, 0), pick, 1.0),
-            Waypoint(t[8], meet + _v(0.1, 0, 0), pick, 1.0),
+            Waypoint(t[3], meet + _v(0.05, 0, 0), carry, 0.0),
+            Waypoint(t[4], meet, carry, 0.0),
+            Waypoint(t[6], meet, carry, 0.0),
+            Waypoint(t[6] + 0.4, meet, carry, 1.0),
+            Waypoint(t[7], meet + _v(0.1, 0, 0), carry, 1.0),
+            Waypoint(t[8], meet + _v(0.1, 0, 0), carry, 1.0),
         ]
         cube_at_meet = meet + held
         left_grasp = cube_at_meet + np.array([-0.012, 0.0, 0.0])
@@ -179,7 +188,9 @@ class ExpertPlanner:
         peg = np.array([objects[0, 0], objects[0, 1], gp_z]) + j.vec(0.002, 0.002, 0.0)
         socket = np.array([objects[1, 0], objects[1, 1], gp_z]) + j.vec(0.002, 0.002, 0.0)
         meet = np.array([0.0, 0.5, 0.15]) + j.vec(0.01, 0.01, 0.01)
-        # Put the object centres on one line: each grasp point sits above its object centre.
+        # Fixed headings along x keep the long objects aligned with each other (the wrist
+        # rolls to compensate the waist's yaw). Put the object centres on one line: each
+        # grasp point sits above its object centre.
         right_meet = meet + np.array([0.0, 0.0, gp_z - peg_z])
         left_meet = meet + np.array([0.0, 0.0, gp_z - socket_z])
         t = j.times([2.4, 3.4, 4.4, 5.7, 6.8, 8.0], 0.05)
@@ -212,16 +223,63 @@ class ExpertPlanner:
         steps = round(duration * CONTROL_HZ) + 1
         actions = np.zeros((steps, 14))
         worst = 0.0
-        q = [START_ARM_POSE[0:6].copy(), START_ARM_POSE[8:14].copy()]
-        for k in range(steps):
-            t = k / CONTROL_HZ
-            for arm, path in enumerate((left, right)):
+        for arm, path in enumerate((left, right)):
+            ik = self.ik[arm]
+            keys = self._waypoint_solutions(ik, path, START_ARM_POSE[8 * arm : 8 * arm + 6])
+            times = [w.t for w in path.wps]
+
+            def key_at(t: float, keys=keys, times=times) -> np.ndarray:
+                i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
+                if i + 1 >= len(times):
+                    return keys[i]
+                u = (t - times[i]) / (times[i + 1] - times[i])
+                return keys[i] + u * (keys[i + 1] - keys[i])
+
+            q_prev = keys[0]
+            for k in range(steps):
+                t = k / CONTROL_HZ
                 pos, rot, grip = path.at(t)
-                q[arm], err = self.ik[arm].solve(pos, rot, q[arm])
+                # Two seeds: the previous step (continuity) and the joint-space line between
+                # the waypoint solutions (their branch); a jump in the joints costs as much as
+                # a millimetre of error per 0.02 rad.
+                best = None
+                for guess in (q_prev, key_at(t)):
+                    cand, cerr = ik.solve(pos, rot, guess, iters=30)
+                    cost = cerr * 1e3 + 50.0 * float(np.abs(cand - q_prev).max())
+                    if best is None or cost < best[0]:
+                        best = (cost, cand, cerr)
+                _, q, err = best
+                q_prev = q
                 worst = max(worst, err)
-                actions[k, 7 * arm : 7 * arm + 6] = q[arm]
+                actions[k, 7 * arm : 7 * arm + 6] = q
                 actions[k, 7 * arm + 6] = grip
         return ExpertPlan(actions, worst, (left, right))
+
+    @staticmethod
+    def _waypoint_solutions(ik: ArmIK, path: ArmPath, q_start: np.ndarray) -> list[np.ndarray]:
+        """IK at every waypoint from several seeds, preferring an unwound wrist.
+
+        Warm-starting from the previous pose alone lets the solver swing forearm roll and
+        wrist rotate by ~pi to avoid crossing the straight-wrist singularity; seeds with the
+        wrist already bent choose the branch a human operator would.
+        """
+        sols = [q_start.copy()]
+        for wp in path.wps[1:]:
+            prev = sols[-1]
+            seeds = [prev]
+            for bend in (0.6, -0.6):
+                s = prev.copy()
+                s[3], s[4], s[5] = 0.0, bend, 0.0
+                seeds.append(s)
+            best, best_cost = prev, np.inf
+            for seed in seeds:
+                q, err = ik.solve(wp.pos, wp.rot, seed, iters=100)
+                flipped = abs(q[3]) > np.pi / 2  # forearm rolled over: the wrist is upside down
+                cost = err * 1e3 + 10.0 * flipped + 0.5 * float(np.abs(q - prev).sum())
+                if cost < best_cost:
+                    best, best_cost = q, cost
+            sols.append(best)
+        return sols
 
 
 def expert_rng(seed: int) -> np.random.Generator:

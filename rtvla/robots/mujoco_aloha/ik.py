@@ -2,9 +2,8 @@
 
 The target is the pose of the arm's grasp point: a point between the finger pads, fixed in the
 gripper_link frame, with the gripper_link's orientation. Joint limits are respected by clipping.
-A weak pull of forearm roll and wrist rotate towards zero fills the null space that opens when
-the wrist straightens (their axes align); without it the two drift apart step after step
-until one hits its limit.
+Which of the arm's IK branches a solution lands in depends on the seed: the expert seeds each
+waypoint several ways and keeps the unwound solution (see experts.py).
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ class ArmIK:
         arm: str,
         damping: float = 0.02,
         rot_weight: float = 0.4,
-        posture_weight: float = 0.05,
     ) -> None:
         if arm not in ARMS:
             raise ValueError(f"arm must be one of {ARMS}, not {arm!r}")
@@ -41,8 +39,6 @@ class ArmIK:
         self.high = model.jnt_range[jids, 1]
         self.damping = damping
         self.rot_weight = rot_weight
-        # Posture regularization on forearm_roll (3) and wrist_rotate (5), towards 0.
-        self._posture = np.diag([0.0, 0.0, 0.0, 1.0, 0.0, 1.0]) * posture_weight**2
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
         self._quat = np.zeros(4)
@@ -88,8 +84,8 @@ class ArmIK:
                 break
             mujoco.mj_jac(m, d, self._jacp, self._jacr, point, self.body)
             jac = np.vstack([self._jacp[:, self.dofs], self._jacr[:, self.dofs] * self.rot_weight])
-            lhs = jac.T @ jac + (self.damping**2) * np.eye(6) + self._posture
-            dq = np.linalg.solve(lhs, jac.T @ err - self._posture @ q)
+            lhs = jac @ jac.T + (self.damping**2) * np.eye(6)
+            dq = jac.T @ np.linalg.solve(lhs, err)
             step = np.max(np.abs(dq))
             if step > 0.3:
                 dq *= 0.3 / step
