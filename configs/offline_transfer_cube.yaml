@@ -1,0 +1,33 @@
+# Offline evaluation on held-out transfer-cube demonstrations (the report's sec. 6.2, App. D):
+#   rtvla collect ... (sim transfer-cube demonstrations, a LeRobot dataset)
+#   rtvla train configs/train_images.yaml --dataset data/sim_transfer_cube
+#   rtvla offline configs/offline_transfer_cube.yaml
+# Paths can be overridden: --checkpoint CKPT --dataset DIR --out DIR --windows N.
+# Each selected frame is one policy call on its recorded observation; chunk[0] is compared with
+# the recorded action (actions_per_window: 1, as in the report). Every sampler sees the same
+# frames and the same initial noise per frame.
+name: offline_transfer_cube
+checkpoint: checkpoints/train_images/best.pt
+dataset: data/sim_transfer_cube
+# Held-out episodes: leave both unset to use the last `dataset.val_episodes` episodes the
+# checkpoint was trained without; or set `held_out: N` (last N) or `episodes: [i, j, ...]`.
+held_out: null
+episodes: null
+windows: 256             # evenly spaced frames over the held-out episodes (null: all frames)
+actions_per_window: 1
+samplers:
+  - {name: euler, params: {steps: 10}, label: euler10}
+  - {name: uniform2}
+  - {name: two_stage, params: {tau: 0.3, clip: 20.0}, label: two_stage}
+reference: euler10       # ratios (MAE/ref, speedup) are against this row
+velocity_field:          # r_k and theta_k of 10-NFE Euler (sec. 4.1), plotted to PNG
+  enabled: true
+  steps: 10
+  windows: 32
+fk:                      # TCP errors by MuJoCo forward kinematics of the ALOHA arms
+  scene: bimanual_viperx_transfer_cube.xml
+seed: 0
+device: cpu
+torch_threads: 2
+out_dir: results/offline_transfer_cube
+progress: true

@@ -1,0 +1,1 @@
+"""Offline evaluation: sampled chunks against recorded demonstrations (`rtvla offline`)."""

@@ -1,0 +1,347 @@
+"""Offline evaluation on held-out demonstrations (the report's sec. 6.2 and Appendix D).
+
+Every selected frame is one independent policy call on its recorded observation (state,
+images, prompt); predicted state is never fed back. The chunk's first action (or first K,
+`actions_per_window`) is compared with the recorded action(s) at that frame. All samplers see
+the same frames and the same initial noise per frame; their calls are interleaved frame by
+frame, so load drift on a shared machine hits each alike. Inference time is the wall time of
+`FlowPolicy.infer`, mean and median over all calls but each sampler's first.
+
+The velocity-field analysis runs N-NFE Euler on a subset of the same frames and records v_k.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import structlog
+import torch
+from tqdm import tqdm
+
+from rtvla.evaluation import velocity_field
+from rtvla.evaluation.config import OfflineConfig
+from rtvla.evaluation.fk import AlohaFK
+from rtvla.evaluation.metrics import gripper_metrics, joint_metrics, tcp_metrics
+from rtvla.interfaces.policy import PolicySpec
+from rtvla.policies.flow import FlowParams, FlowPolicy
+from rtvla.runtime.factory import build_sampler
+from rtvla.runtime.types import PolicyRequest, RequestPlan
+from rtvla.training.checkpoint import load_checkpoint
+from rtvla.training.data import ACTION, IMAGE_PREFIX, STATE, open_dataset
+
+log = structlog.get_logger("rtvla.offline")
+
+JSON_NAME = "offline.json"
+PLOT_NAME = "velocity_field.png"
+
+
+@dataclass
+class OfflineResult:
+    report: dict[str, Any]
+    json_path: Path
+    plot_path: Path | None
+
+
+def select_episodes(
+    config: OfflineConfig, available: Sequence[int], train_config: dict[str, Any]
+) -> tuple[list[int], str]:
+    """The held-out episodes and how they were chosen."""
+    available = [int(i) for i in available]
+    if config.episodes is not None:
+        missing = [i for i in config.episodes if i not in set(available)]
+        if missing:
+            raise ValueError(
+                f"episodes {missing} are not in the dataset (it has {len(available)} episodes: "
+                f"{available[0]}..{available[-1]})"
+            )
+        return sorted(set(config.episodes)), "episodes"
+    n = config.held_out
+    how = "held_out"
+    if n is None:
+        n = (train_config.get("dataset") or {}).get("val_episodes")
+        how = "checkpoint val_episodes"
+    if n is None:
+        raise ValueError(
+            "no held-out episodes: set episodes or held_out (the checkpoint does not record the "
+            "validation split it was trained with)"
+        )
+    if n > len(available):
+        raise ValueError(f"held_out={n} but the dataset has only {len(available)} episodes")
+    return available[-n:], f"last {n} ({how})"
+
+
+def select_windows(lengths: dict[int, int], count: int | None) -> list[tuple[int, int]]:
+    """(episode, frame) pairs, evenly spaced over all frames of the episodes (all if None)."""
+    frames = [(ep, t) for ep, n in lengths.items() for t in range(n)]
+    if not frames:
+        raise ValueError("the selected episodes have no frames")
+    if count is None or count >= len(frames):
+        return frames
+    picks = np.unique(np.linspace(0, len(frames) - 1, count).round().astype(int))
+    return [frames[i] for i in picks]
+
+
+def evenly(n_items: int, count: int) -> set[int]:
+    """`count` evenly spaced indices into n_items (all of them when count >= n_items)."""
+    if count >= n_items:
+        return set(range(n_items))
+    return set(np.unique(np.linspace(0, n_items - 1, count).round().astype(int)).tolist())
+
+
+def noise_seed(seed: int, window: int) -> int:
+    return (seed * 1_000_003 + window) % (2**63)
+
+
+class OfflineEvaluator:
+    """Loads the checkpoint once per sampler and the held-out data once; `run` evaluates."""
+
+    def __init__(self, config: OfflineConfig) -> None:
+        self.config = config
+        c = config
+        if c.torch_threads:
+            torch.set_num_threads(c.torch_threads)
+        ckpt = load_checkpoint(c.checkpoint)
+        self.model_config = mc = ckpt.model_config
+        self.checkpoint_step = ckpt.step
+        self.source = open_dataset(c.dataset, mc.cameras)
+        dataset = self.source.dataset
+        shapes = dataset.shapes
+        action_dim = int(np.prod(shapes[ACTION]))
+        state_dim = int(np.prod(shapes[STATE]))
+        self.layout = c.layout.layout()
+        self.layout.check(action_dim)
+        self.fk = None
+        if c.fk is not None:
+            if action_dim != 14:
+                raise ValueError(
+                    f"fk computes ALOHA TCP poses from 14-D actions, the dataset's are "
+                    f"{action_dim}-D; set fk: null to skip TCP metrics"
+                )
+            self.fk = AlohaFK(scene=c.fk.scene)
+        if c.actions_per_window > mc.horizon:
+            raise ValueError(
+                f"actions_per_window={c.actions_per_window} exceeds the chunk length {mc.horizon}"
+            )
+        self.episodes, self.episode_selection = select_episodes(
+            c, dataset.episode_indices, ckpt.train_config
+        )
+        lengths = dict(zip(dataset.episode_indices, dataset.lengths.tolist(), strict=True))
+        self.windows = select_windows({e: int(lengths[e]) for e in self.episodes}, c.windows)
+        spec = PolicySpec(
+            action_dim=action_dim,
+            state_dim=state_dim,
+            control_period=1.0 / dataset.fps,
+            cameras=tuple(mc.cameras),
+        )
+        params = FlowParams(checkpoint=c.checkpoint, device=c.device)
+        self.policies = {
+            s.display: FlowPolicy(params, spec, build_sampler(s.name, s.params)) for s in c.samplers
+        }
+        self.recorder = None
+        self.vf_windows: set[int] = set()
+        if c.velocity_field.enabled:
+            euler = build_sampler("euler", {"steps": c.velocity_field.steps})
+            self.recorder = velocity_field.RecordingSampler(euler)
+            self.vf_policy = FlowPolicy(params, spec, self.recorder)
+            self.vf_windows = evenly(len(self.windows), c.velocity_field.windows)
+
+    def run(self) -> OfflineResult:
+        c = self.config
+        k = c.actions_per_window
+        preds: dict[str, list[np.ndarray]] = {label: [] for label in self.policies}
+        times: dict[str, list[float]] = {label: [] for label in self.policies}
+        nfe: dict[str, int] = {}
+        refs: list[np.ndarray] = []
+        by_episode: dict[int, list[tuple[int, int]]] = {}
+        for w, (ep, t) in enumerate(self.windows):
+            by_episode.setdefault(ep, []).append((w, t))
+        bar = tqdm(total=len(self.windows), desc=c.name, unit="frame", disable=not c.progress)
+        for ep, frames in by_episode.items():
+            data = self.source.episode(ep)
+            actions = np.asarray(data[ACTION], dtype=np.float64)
+            actions = actions.reshape(len(actions), -1)
+            for w, t in frames:
+                request = PolicyRequest(
+                    request_id=w,
+                    state=np.asarray(data[STATE][t], dtype=np.float64).reshape(-1),
+                    images={cam: data[IMAGE_PREFIX + cam][t] for cam in self.model_config.cameras},
+                    prompt=str(data.get("task", "")),
+                    plan=RequestPlan(delay=0, horizon=self.model_config.horizon),
+                    noise_seed=noise_seed(c.seed, w),
+                )
+                ref = actions[t : t + k]
+                refs.append(ref)
+                for label, policy in self.policies.items():
+                    start = time.perf_counter()
+                    reply = policy.infer(request)
+                    times[label].append(time.perf_counter() - start)
+                    nfe.setdefault(label, int(reply.info.get("nfe", -1)))
+                    preds[label].append(np.asarray(reply.actions, dtype=np.float64)[: len(ref)])
+                if w in self.vf_windows:
+                    self.vf_policy.infer(request)
+                bar.update(1)
+        bar.close()
+        report = self.report(preds, refs, times, nfe)
+        return self.write(report)
+
+    def sampler_metrics(
+        self, pred: np.ndarray, ref: np.ndarray, times_s: list[float], nfe: int
+    ) -> dict[str, Any]:
+        out: dict[str, Any] = {"nfe": nfe}
+        out.update(joint_metrics(pred, ref, self.layout))
+        out.update(gripper_metrics(pred, ref, self.layout))
+        if self.fk is not None:
+            out.update(tcp_metrics(self.fk, pred, ref))
+        timed = [x * 1000.0 for x in times_s[1:]]  # the first call warms up (allocations, JIT)
+        out["infer_ms_mean"] = statistics.fmean(timed) if timed else math.nan
+        out["infer_ms_median"] = statistics.median(timed) if timed else math.nan
+        out["timed_calls"] = len(timed)
+        return out
+
+    def report(
+        self,
+        preds: dict[str, list[np.ndarray]],
+        refs: list[np.ndarray],
+        times: dict[str, list[float]],
+        nfe: dict[str, int],
+    ) -> dict[str, Any]:
+        c = self.config
+        ref = np.concatenate(refs)
+        samplers = {}
+        for entry in c.samplers:
+            label = entry.display
+            m = self.sampler_metrics(np.concatenate(preds[label]), ref, times[label], nfe[label])
+            samplers[label] = {"sampler": entry.name, "params": dict(entry.params), **m}
+        base = samplers[c.reference_label]
+        for m in samplers.values():
+            m["joint_mae_ratio"] = _ratio(m["joint_mae"], base["joint_mae"])
+            m["speedup"] = _ratio(base["infer_ms_mean"], m["infer_ms_mean"])
+        report: dict[str, Any] = {
+            "name": c.name,
+            "checkpoint": c.checkpoint,
+            "checkpoint_step": self.checkpoint_step,
+            "dataset": c.dataset,
+            "episodes": self.episodes,
+            "episode_selection": self.episode_selection,
+            "windows": len(self.windows),
+            "compared_actions": int(ref.shape[0]),
+            "actions_per_window": c.actions_per_window,
+            "seed": c.seed,
+            "device": c.device,
+            "torch_threads": torch.get_num_threads(),
+            "reference": c.reference_label,
+            "tcp": self.fk is not None,
+            "samplers": samplers,
+        }
+        if self.recorder is not None:
+            report["velocity_field"] = velocity_field.summarize(self.recorder.calls)
+        return report
+
+    def write(self, report: dict[str, Any]) -> OfflineResult:
+        out = Path(self.config.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        plot_path = None
+        if "velocity_field" in report:
+            plot_path = velocity_field.plot(
+                report["velocity_field"],
+                out / PLOT_NAME,
+                title=f"{self.config.name}: {report['velocity_field']['steps']}-NFE Euler, "
+                f"{report['velocity_field']['windows']} windows",
+            )
+            report["velocity_field"]["plot"] = str(plot_path)
+        json_path = out / JSON_NAME
+        json_path.write_text(json.dumps(_finite(report), indent=2) + "\n")
+        return OfflineResult(report, json_path, plot_path)
+
+
+def evaluate(config: OfflineConfig) -> OfflineResult:
+    return OfflineEvaluator(config).run()
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b and math.isfinite(a) and math.isfinite(b) else math.nan
+
+
+def _finite(value: Any) -> Any:
+    """NaN and inf become null: JSON has no such numbers."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+# --- console tables ---------------------------------------------------------------------
+
+COLUMNS = [
+    ("NFE", "nfe", "{:d}"),
+    ("MAE rad", "joint_mae", "{:.5f}"),
+    ("RMSE", "joint_rmse", "{:.5f}"),
+    ("P95", "joint_p95", "{:.5f}"),
+    ("max", "joint_max", "{:.5f}"),
+    ("grip L", "gripper_mae_left", "{:.5f}"),
+    ("grip R", "gripper_mae_right", "{:.5f}"),
+    ("TCP L mm", "tcp_trans_mm_left", "{:.3f}"),
+    ("TCP R mm", "tcp_trans_mm_right", "{:.3f}"),
+    ("rot L deg", "tcp_rot_deg_left", "{:.3f}"),
+    ("rot R deg", "tcp_rot_deg_right", "{:.3f}"),
+    ("ms", "infer_ms_mean", "{:.3f}"),
+    ("MAE/ref", "joint_mae_ratio", "{:.3f}"),
+    ("speedup", "speedup", "{:.3f}"),
+]
+
+
+def _cell(fmt: str, value: Any) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return fmt.format(value)
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """The per-sampler metrics, one row each, and the velocity-field steps if present."""
+    cols = [col for col in COLUMNS if any(col[1] in m for m in report["samplers"].values())]
+    rows = [["sampler", *(name for name, _, _ in cols)]]
+    for label, m in report["samplers"].items():
+        rows.append([label, *(_cell(fmt, m.get(key)) for _, key, fmt in cols)])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        f"{report['name']}: {report['windows']} frames of episodes {report['episodes']} "
+        f"({report['compared_actions']} actions), checkpoint step {report['checkpoint_step']}, "
+        f"ratios vs {report['reference']}; joints rad, grippers command units, "
+        f"ms excludes each sampler's first call"
+    ]
+    for i, row in enumerate(rows):
+        lines.append(
+            "  ".join(
+                cell.ljust(w) if j == 0 else cell.rjust(w)
+                for j, (cell, w) in enumerate(zip(row, widths, strict=True))
+            )
+        )
+        if i == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    vf = report.get("velocity_field")
+    if vf:
+        lines.append("")
+        lines.append(
+            f"velocity field, {vf['steps']}-NFE Euler over {vf['windows']} windows "
+            "(normalized action space):"
+        )
+        lines.append("  k   r_k (mean +- std)    theta_k deg (mean +- std)")
+        for i in range(vf["steps"]):
+            theta = (
+                f"{vf['theta_deg_mean'][i - 1]:8.3f} +- {vf['theta_deg_std'][i - 1]:.3f}"
+                if i > 0
+                else "       -"
+            )
+            lines.append(f"  {i + 1:<3d} {vf['r_mean'][i]:8.4f} +- {vf['r_std'][i]:.4f}   {theta}")
+    return "\n".join(lines)
