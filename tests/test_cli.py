@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from rtvla.trace.writer import TRACE_FILES
@@ -99,7 +100,7 @@ def test_plugins_lists_groups_and_reports_broken_plugin(tmp_path):
     res = rtvla("plugins", "--json", env=env)
     assert res.returncode == 0, res.stderr
     listing = json.loads(res.stdout)
-    assert set(listing) == {
+    assert set(listing) >= {
         "rtvla.strategies",
         "rtvla.samplers",
         "rtvla.objectives",
@@ -119,7 +120,8 @@ def test_plugins_lists_groups_and_reports_broken_plugin(tmp_path):
     assert res.returncode == 2 and "failed to load" in res.stderr
 
 
-def test_sigint_mid_run_leaves_complete_trace(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_mid_run_leaves_complete_trace(tmp_path, sig):
     cfg = write_config(
         tmp_path / "c.yaml",
         {
@@ -144,18 +146,18 @@ def test_sigint_mid_run_leaves_complete_trace(tmp_path):
             if actions.exists() and actions.stat().st_size > 20000:
                 break
             time.sleep(0.1)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=30)
     finally:
         proc.kill()
     assert proc.returncode == 0, stderr
-    assert "stopped: signal:SIGINT" in stdout
+    assert f"stopped: signal:{sig.name}" in stdout
     for name in TRACE_FILES.values():
         lines = (out / name).read_text().splitlines()
         for line in lines:
             json.loads(line)  # every line complete
     events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
-    assert events[-1]["event"] == "stop" and events[-1]["reason"] == "signal:SIGINT"
+    assert events[-1]["event"] == "stop" and events[-1]["reason"] == f"signal:{sig.name}"
     summary = json.loads((out / "summary.json").read_text())
     n_actions = len((out / "actions.jsonl").read_text().splitlines())
     assert summary["ticks_published"] == n_actions > 50

@@ -112,3 +112,46 @@ def test_strategy_needing_a_missing_backend_feature_is_refused():
 def test_episodes_need_a_robot_with_tasks():
     with pytest.raises(StartupError, match="episodes"):
         Agent(make_config(episodes=2), run_dir=None)
+
+
+def test_robot_failure_stops_the_run_cleanly(tmp_path, monkeypatch):
+    """A robot that fails mid-run: the run ends with the error recorded, trace complete."""
+    from rtvla.robots.kinematic import KinematicRobot
+
+    calls = {"n": 0}
+    original = KinematicRobot.command
+
+    def failing(self, action, publish_time):
+        calls["n"] += 1
+        if calls["n"] == 30:
+            raise ConnectionError("arm bus timed out")
+        original(self, action, publish_time)
+
+    monkeypatch.setattr(KinematicRobot, "command", failing)
+    result = run_agent(tmp_path, duration_s=3.0)
+    assert result.stop_reason == "error" and "arm bus timed out" in result.error
+    t = trace(tmp_path)
+    assert len(t["actions"]) == 29
+    assert t["events"][-1] == {**t["events"][-1], "event": "stop", "reason": "error"}
+    assert any("arm bus timed out" in e.get("error", "") for e in t["events"])
+    assert (tmp_path / "summary.json").is_file()
+
+
+def test_inference_errors_are_counted_and_the_loop_goes_on(tmp_path, monkeypatch):
+    from rtvla.policies.scripted import ScriptedPolicy
+
+    original = ScriptedPolicy.infer
+    calls = {"n": 0}
+
+    def flaky(self, request):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("CUDA out of memory")
+        return original(self, request)
+
+    monkeypatch.setattr(ScriptedPolicy, "infer", flaky)
+    result = run_agent(tmp_path, duration_s=3.0)
+    assert result.stop_reason == "duration" and result.error is None
+    assert result.summary["errors"] == 1
+    assert result.summary["chunks_received"] > 10
+    assert len(trace(tmp_path)["actions"]) == 150

@@ -84,4 +84,7 @@ def handle(args: argparse.Namespace) -> int:
         return fail(str(exc))
     result = agent.run()
     print(format_summary(result.summary))
-    return 1 if result.stop_reason == "error" else 0
+    if result.error:
+        fail(f"run stopped by an error: {result.error}")
+        return 1
+    return 0

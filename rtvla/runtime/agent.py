@@ -50,6 +50,7 @@ class RunResult:
     run_dir: Path | None
     summary: dict
     stop_reason: str
+    error: str | None = None
 
 
 def default_run_dir(config: RunConfig) -> Path:
@@ -80,6 +81,7 @@ class Agent:
         self.status_url: str | None = None
         self._stop: asyncio.Event | None = None  # created on the loop
         self._stop_reason = "completed"
+        self.error: str | None = None
         self._build()
 
     # --- construction --------------------------------------------------------------------
@@ -179,12 +181,12 @@ class Agent:
             await self.robot.start()
             await self.runner.start()
             await self._run_episodes()
-        except Exception as exc:
+        except Exception as exc:  # recorded, the robot stopped, the trace completed
             self.stats.errors += 1
             self._stop_reason = "error"
+            self.error = f"{type(exc).__name__}: {exc}"
             self.trace.event("error", source="agent", error=repr(exc))
             log.error("run failed", error=repr(exc))
-            raise
         finally:
             with contextlib.suppress(Exception):
                 await self.robot.stop()
@@ -197,7 +199,7 @@ class Agent:
             self.trace.event("stop", reason=self._stop_reason)
             self.trace.write_summary(summary)
             self.trace.close()
-        return RunResult(self.run_dir, summary, self._stop_reason)
+        return RunResult(self.run_dir, summary, self._stop_reason, self.error)
 
     async def _run_episodes(self) -> None:
         c = self.config
@@ -328,6 +330,7 @@ class Agent:
                 "policy": c.policy.name,
                 "runner": self.runner.name,
                 "stop_reason": self._stop_reason,
+                "error": self.error,
                 "episode_results": [e.to_json() for e in self.stats.episodes],
                 "run_dir": str(self.run_dir) if self.run_dir else None,
             }
