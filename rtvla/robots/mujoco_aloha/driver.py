@@ -86,6 +86,7 @@ class MujocoAlohaRobot(Robot):
         self._models: dict[str, tuple[SimCore, CameraRig]] = {}
         self._lock = threading.Lock()
         self._physics: RealtimePhysics | None = None
+        self._lag_stats: dict | None = None  # of the last physics thread, kept after stop
         self._threaded = params.physics == "thread" or (
             params.physics == "auto" and ctx.clock.kind == "real"
         )
@@ -150,6 +151,7 @@ class MujocoAlohaRobot(Robot):
     def _stop_threads(self) -> None:
         if self._physics is not None:
             self._physics.stop()
+            self._lag_stats = self._physics.lag_stats()
             self._physics = None
         for _, cams in self._models.values():
             cams.close()
@@ -282,4 +284,6 @@ class MujocoAlohaRobot(Robot):
         }
         if self._physics is not None:
             out["physics_lag"] = self._physics.lag_stats()
+        elif self._lag_stats is not None:
+            out["physics_lag"] = self._lag_stats
         return out
