@@ -1,0 +1,102 @@
+"""Scripted experts and success detection: the expert succeeds, doing nothing or dropping fails,
+and `rtvla run` with the expert as a policy completes episodes with success in the trace."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rtvla.cli.main import main as cli_main
+from rtvla.interfaces.policy import PolicySpec
+from rtvla.policies.expert import ExpertParams, ExpertPolicy
+from rtvla.robots.mujoco_aloha import MujocoAlohaParams
+from rtvla.robots.mujoco_aloha.rollout import ExpertController, hold_still, run_episodes
+from rtvla.runtime.types import PolicyRequest, RequestPlan
+from rtvla.trace.writer import read_trace
+
+
+def episodes(task: str, conditions: list[str], seeds: list[int], controller=None, **params):
+    p = MujocoAlohaParams(task=task, conditions=conditions, cameras=[], **params)
+    return list(run_episodes(p, seeds, controller, tail_s=0.0))
+
+
+@pytest.mark.parametrize(
+    ("task", "condition"),
+    [
+        ("transfer_cube", "small_purple"),
+        ("transfer_cube", "large_pink"),
+        ("transfer_cube", "medium_red"),
+        ("insertion", "default"),
+    ],
+)
+def test_expert_succeeds(task, condition):
+    for ep in episodes(task, [condition], [11, 12]):
+        assert ep.success, (task, condition, ep.seed, ep.reward)
+        assert ep.reward == 4
+        assert 4.0 < ep.elapsed_s < 8.0  # completion time of the scripted motion
+        assert ep.condition == condition
+
+
+def test_doing_nothing_fails_at_the_time_limit():
+    (ep,) = episodes("transfer_cube", ["medium_red"], [0], lambda robot: hold_still, time_limit_s=3)
+    assert not ep.success
+    assert ep.reward == 0
+    assert ep.elapsed_s == pytest.approx(3.0, abs=0.03)
+
+
+def test_a_dropped_cube_fails():
+    class Dropper(ExpertController):
+        """The expert, except that the right gripper lets go while carrying the cube."""
+
+        def __call__(self, t, obs):
+            action = super().__call__(t, obs).copy()
+            if t > 4.3:
+                action[13] = 1.0
+            return action
+
+    (ep,) = episodes("transfer_cube", ["medium_red"], [11], Dropper, time_limit_s=9)
+    assert not ep.success
+    assert ep.reward == 2  # it was lifted (stage 2), never handed over
+    (ok,) = episodes("transfer_cube", ["medium_red"], [11], time_limit_s=9)
+    assert ok.success  # the same episode without the drop succeeds
+
+
+def test_expert_policy_needs_privileged_extras():
+    spec = PolicySpec(action_dim=14, state_dim=14, control_period=0.02)
+    policy = ExpertPolicy(ExpertParams(), spec, None)
+    request = PolicyRequest(0, np.zeros(14), {}, "", RequestPlan(delay=0, horizon=50), 0)
+    with pytest.raises(ValueError, match="privileged: true"):
+        policy.infer(request)
+
+
+@pytest.mark.parametrize("config", ["configs/sim_transfer_cube.yaml", "configs/sim_insertion.yaml"])
+def test_rtvla_run_with_expert_policy_succeeds(tmp_path, config, capsys):
+    out = tmp_path / "run"
+    rc = cli_main(
+        [
+            "run",
+            config,
+            "--episodes",
+            "1",
+            "--no-status",
+            "--out",
+            str(out),
+            "--set",
+            "robot.params.cameras=[top]",
+            "--set",
+            "robot.params.width=32",
+            "--set",
+            "robot.params.height=32",
+        ]
+    )
+    assert rc == 0
+    assert "success 1/1" in capsys.readouterr().out
+    ends = [e for e in read_trace(out, "events") if e["event"] == "episode_end"]
+    assert len(ends) == 1 and ends[0]["success"] is True and ends[0]["reward"] == 4
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["successes"] == 1 and summary["clock"] == "virtual"
+    obs = read_trace(out, "observations")
+    assert obs[0]["images"] == {"top": [32, 32, 3]}
+    assert obs[-1]["true_times"]["state"] < obs[-1]["sensor_stamps"]["state"]
