@@ -16,6 +16,7 @@ import abc
 import asyncio
 import multiprocessing
 import os
+import sys
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -111,15 +112,22 @@ class BackendRecipe:
         )
 
 
+def default_worker_threads() -> int:
+    """Leave one CPU to the event loop: intra-op threads on every core starve the publisher,
+    and in a worker process they oversubscribe badly (measured: 10x slower calls on 2 cores)."""
+    return max(1, len(os.sched_getaffinity(0)) - 1)
+
+
 def _worker_init(recipe: BackendRecipe, torch_threads: int | None, cpus: list[int] | None):
     global _WORKER_BACKEND
     if cpus:
         os.sched_setaffinity(0, cpus)
-    if torch_threads:
+    _WORKER_BACKEND = recipe.build()
+    backend_chose = recipe.policy_params.get("torch_threads") is not None
+    if "torch" in sys.modules and (torch_threads or not backend_chose):
         import torch
 
-        torch.set_num_threads(torch_threads)
-    _WORKER_BACKEND = recipe.build()
+        torch.set_num_threads(torch_threads or default_worker_threads())
 
 
 def _worker_infer(request: PolicyRequest):
