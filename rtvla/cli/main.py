@@ -7,9 +7,9 @@ import sys
 from collections.abc import Sequence
 
 from rtvla import __version__
-from rtvla.cli import config_cmd, offline_cmd, plugins_cmd, run_cmd, train_cmd
+from rtvla.cli import collect_cmd, config_cmd, offline_cmd, plugins_cmd, run_cmd, train_cmd
 
-COMMANDS = [run_cmd, config_cmd, plugins_cmd, train_cmd, offline_cmd]
+COMMANDS = [run_cmd, config_cmd, plugins_cmd, train_cmd, offline_cmd, collect_cmd]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,7 +17,7 @@ import numpy as np
 from rtvla.clock.virtual import VirtualClock
 from rtvla.interfaces.robot import RobotContext
 from rtvla.robots.mujoco_aloha.driver import MujocoAlohaParams, MujocoAlohaRobot
-from rtvla.robots.mujoco_aloha.experts import ExpertPlanner, expert_rng
+from rtvla.robots.mujoco_aloha.experts import CONTROL_HZ, ExpertPlanner, expert_rng
 from rtvla.robots.mujoco_aloha.scene import START_ACTION
 from rtvla.runtime.types import Observation
 
@@ -57,6 +57,11 @@ class ExpertController:
         rng = expert_rng(robot.seed) if self.jitter else None
         self.plan = self._planners[cond].plan(robot.core.object_init, rng)
 
+    @property
+    def duration(self) -> float:
+        """Length of the scripted motion of the current episode."""
+        return 0.0 if self.plan is None else (len(self.plan.actions) - 1) / CONTROL_HZ
+
     def __call__(self, t: float, obs: Observation) -> np.ndarray:
         assert self.plan is not None, "start_episode() first"
         return self.plan.action_at(t)
@@ -75,13 +80,20 @@ async def record_episode(
     hz: float = 50.0,
     tail_s: float = 1.0,
     keep_images: bool = True,
+    full_motion: bool = False,
 ) -> Episode:
-    """Run one episode until success + `tail_s` or the time limit; returns what was recorded."""
+    """Run one episode until success + `tail_s` or the time limit; returns what was recorded.
+
+    With `full_motion`, recording goes on at least until the controller's scripted motion
+    ends (its `duration`), so a demonstration shows the whole task even where the stage
+    reward reaches 4 early (gym-aloha counts a touch of the left finger on a lifted cube).
+    """
     clock = robot.ctx.clock
     prompt = await robot.reset(episode, seed)
     start = getattr(controller, "start_episode", None)
     if start is not None:
         start()
+    min_s = float(getattr(controller, "duration", 0.0)) if full_motion else 0.0
     t0 = clock.now()
     timer = clock.timer()
     states, actions, stamps = [], [], []
@@ -93,7 +105,7 @@ async def record_episode(
             now = clock.now()
             status = robot.episode_status()
             if status.success and stop_at is None:
-                stop_at = now + tail_s
+                stop_at = max(now + tail_s, t0 + min_s)
             time_up = now - t0 >= robot.params.time_limit_s - 1e-9
             if time_up or (stop_at is not None and now >= stop_at - 1e-9):
                 break

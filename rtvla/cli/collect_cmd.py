@@ -1,0 +1,195 @@
+"""`rtvla collect CONFIG --episodes N --out DIR`: record scripted-expert demonstrations.
+
+The config is a run config with robot `mujoco_aloha` (its task, conditions, cameras and
+latency chain, typically off for demonstrations) and policy `expert`. Episodes run in virtual
+time at `rates.publish_hz`, each recording per tick the observed state, the commanded action,
+the images and the episode time, until the scripted motion ends or success plus `--tail`
+seconds, whichever is later. Failed demonstrations
+are dropped and counted; attempts continue until N are kept (at most 2N attempts). Episode i
+of the dataset uses condition i mod n, so conditions stay balanced.
+
+`--dry-run` writes nothing: it runs N seeds per condition state-only and prints the expert's
+success rate per task and condition (with 95% Wilson intervals and completion times).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rtvla import logs
+from rtvla.cli.common import ConfigError, add_config_args, fail, load
+from rtvla.interfaces.base import ParamsError, validate_params
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("collect", help="record scripted-expert demonstrations (LeRobot v3.0)")
+    add_config_args(p)
+    p.add_argument("--episodes", type=int, required=True, metavar="N", help="demos to keep")
+    p.add_argument("--out", type=Path, metavar="DIR", help="dataset directory")
+    p.add_argument("--dry-run", action="store_true", help="measure expert success, write nothing")
+    p.add_argument("--seed", type=int, help="first episode seed (default: the config's seed)")
+    p.add_argument("--tail", type=float, default=1.0, metavar="S", help="record S after success")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=handle)
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _setup(args: argparse.Namespace):
+    config = load(args)
+    if config.robot.name != "mujoco_aloha":
+        raise ConfigError(f"collect needs robot mujoco_aloha, the config has {config.robot.name!r}")
+    if config.policy.name != "expert":
+        raise ConfigError(
+            f"collect records the scripted expert: set policy.name to 'expert' "
+            f"(the config has {config.policy.name!r})"
+        )
+    from rtvla.policies.expert import ExpertPolicy
+    from rtvla.robots.mujoco_aloha import MujocoAlohaRobot
+
+    params = validate_params(MujocoAlohaRobot, config.robot.params, "robot.params")
+    expert = validate_params(ExpertPolicy, config.policy.params, "policy.params")
+    if expert.task != params.task:
+        raise ConfigError(f"policy.params.task {expert.task!r} != robot task {params.task!r}")
+    hz = config.rates.publish_hz
+    if not float(hz).is_integer():
+        raise ConfigError(f"rates.publish_hz must be a whole number of frames per second: {hz}")
+    return config, params, expert.jitter, int(hz)
+
+
+def handle(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        return fail("--episodes must be at least 1")
+    if not args.dry_run and args.out is None:
+        return fail("--out DIR is required (or use --dry-run)")
+    try:
+        config, params, jitter, hz = _setup(args)
+    except (ConfigError, ParamsError, ValueError) as exc:
+        return fail(str(exc))
+    logs.configure(config.log.format, "warning")
+    seed0 = config.seed if args.seed is None else args.seed
+    if args.dry_run:
+        return dry_run(params, jitter, hz, args.episodes, seed0, not args.no_progress)
+    return record(args, params, jitter, hz, seed0)
+
+
+def _controller(jitter: bool):
+    from rtvla.robots.mujoco_aloha.rollout import ExpertController
+
+    return lambda robot: ExpertController(robot, jitter=jitter)
+
+
+def dry_run(params, jitter: bool, hz: int, n: int, seed0: int, progress: bool) -> int:
+    from tqdm import tqdm
+
+    from rtvla.robots.mujoco_aloha.rollout import run_episodes
+    from rtvla.robots.mujoco_aloha.tasks import get_task
+
+    task = get_task(params.task)
+    conditions = list(params.conditions or task.conditions)
+    rows = []
+    start = time.perf_counter()
+    for cond in conditions:
+        p = params.model_copy(update={"conditions": [cond], "cameras": []})
+        seeds = list(range(seed0, seed0 + n))
+        eps = run_episodes(p, seeds, _controller(jitter), hz=hz, tail_s=0.0, keep_images=False)
+        ok, times = 0, []
+        for ep in tqdm(eps, total=n, desc=f"{task.name}/{cond}", disable=not progress):
+            ok += ep.success
+            if ep.success:
+                times.append(ep.elapsed_s)
+        rows.append((cond, ok, n, wilson(ok, n), float(np.mean(times)) if times else None))
+    wall = time.perf_counter() - start
+    print(f"expert success, task {task.name}, seeds {seed0}..{seed0 + n - 1} (dry run, state only)")
+    print(f"  {'condition':<14} {'success':>9} {'rate':>6}  {'95% CI':>13}  {'mean time':>9}")
+    for cond, ok, total, (lo, hi), t in rows:
+        t_s = "-" if t is None else f"{t:.2f} s"
+        print(f"  {cond:<14} {ok:>4}/{total:<4} {ok / total:>6.1%}  [{lo:.3f}, {hi:.3f}]  {t_s:>9}")
+    print(f"  {sum(r[2] for r in rows)} episodes in {wall:.1f} s wall")
+    return 0
+
+
+def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) -> int:
+    from tqdm import tqdm
+
+    from rtvla.clock.virtual import VirtualClock
+    from rtvla.datasets import LeRobotWriter
+    from rtvla.interfaces.robot import RobotContext
+    from rtvla.robots.mujoco_aloha import MujocoAlohaRobot
+    from rtvla.robots.mujoco_aloha.rollout import ExpertController, record_episode
+
+    try:
+        writer = LeRobotWriter(
+            args.out,
+            fps=hz,
+            robot_type="aloha",
+            features={"observation.state": (14,), "action": (14,)},
+            cameras=list(params.cameras),
+            image_shape=(params.height, params.width, 3) if params.cameras else None,
+            overwrite=args.overwrite,
+        )
+    except (FileExistsError, ValueError) as exc:
+        return fail(str(exc))
+    clock = VirtualClock()
+    robot = MujocoAlohaRobot(params, RobotContext(clock, seed0))
+    expert = ExpertController(robot, jitter=jitter)
+    kept, failed, attempt = 0, 0, 0
+    bar = tqdm(total=args.episodes, desc="collect", unit="demo", disable=args.no_progress)
+    try:
+        while kept < args.episodes and attempt < 2 * args.episodes:
+            seed = seed0 + attempt
+            attempt += 1
+
+            async def one(kept: int = kept, seed: int = seed):
+                return await record_episode(
+                    robot, expert, kept, seed, hz, args.tail, full_motion=True
+                )
+
+            ep = clock.run(one)
+            if not ep.success:
+                failed += 1
+                bar.set_postfix(failed=failed)
+                continue
+            frames = {
+                "observation.state": ep.states.astype(np.float32),
+                "action": ep.actions.astype(np.float32),
+                "timestamp": ep.timestamps.astype(np.float32),
+            }
+            for name, images in ep.images.items():
+                frames[f"observation.images.{name}"] = images
+            writer.add_episode(
+                frames,
+                task=ep.prompt,
+                metadata={
+                    "success": True,
+                    "seed": ep.seed,
+                    "condition": ep.condition,
+                    "completion_s": float(ep.elapsed_s),
+                },
+            )
+            kept += 1
+            bar.update(1)
+        writer.finalize()
+    finally:
+        bar.close()
+        clock.run(robot.stop)
+    print(
+        f"collected {kept} demonstrations ({failed} failed and dropped, {attempt} attempts) "
+        f"at {hz} Hz into {args.out}"
+    )
+    return 0 if kept == args.episodes else 1
