@@ -28,6 +28,12 @@ class FlowStep:
         return (self.t, self.s, self.t_next)
 
 
+def uniform_steps(n: int) -> list[FlowStep]:
+    """n Euler steps on t_k = 1 - k/n, each with the local velocity (s = t)."""
+    grid = [1.0 - k / n for k in range(n + 1)]
+    return [FlowStep(grid[k], grid[k], grid[k + 1]) for k in range(n)]
+
+
 class SamplerHooks:
     """Override to steer sampling: inpaint before a step, guide the velocity, anchor after."""
 

@@ -13,19 +13,8 @@ if TYPE_CHECKING:
 
 
 def status_document(agent: Agent) -> dict:
-    c = agent.config
-    snap = agent.stats.snapshot()
-    return {
-        "clock": agent.clock.kind,
-        "clock_time_s": agent.clock.now() - agent.grid.t0,
-        "strategy": c.strategy.name,
-        "sampler": c.sampler.name if c.sampler else None,
-        "robot": c.robot.name,
-        "policy": c.policy.name,
-        "runner": agent.runner.name,
-        "buffer_depth": len(agent.buffer),
-        **{k: v for k, v in snap.items() if k != "buffer_depth"},
-    }
+    """The run summary as it stands now, with the live buffer depth."""
+    return {**agent.summary(), "buffer_depth": len(agent.buffer)}
 
 
 class StatusServer:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from rtvla.flow.integrate import FlowStep, SamplerHooks, VelocityFn, integrate
+from rtvla.flow.integrate import FlowStep, SamplerHooks, VelocityFn, integrate, uniform_steps
 from rtvla.interfaces.sampler import Sampler
 
 
@@ -22,9 +22,7 @@ class HeunSampler(Sampler):
     Params = HeunParams
 
     def steps(self) -> list[FlowStep]:
-        n = self.params.steps
-        grid = [1.0 - k / n for k in range(n + 1)]
-        return [FlowStep(grid[k], grid[k], grid[k + 1]) for k in range(n)]
+        return uniform_steps(self.params.steps)
 
     @property
     def nfe(self) -> int:

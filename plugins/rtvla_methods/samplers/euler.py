@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from rtvla.flow.integrate import FlowStep
+from rtvla.flow.integrate import FlowStep, uniform_steps
 from rtvla.interfaces.sampler import Sampler
 
 
@@ -18,6 +18,4 @@ class EulerSampler(Sampler):
     Params = EulerParams
 
     def steps(self) -> list[FlowStep]:
-        n = self.params.steps
-        grid = [1.0 - k / n for k in range(n + 1)]
-        return [FlowStep(grid[k], grid[k], grid[k + 1]) for k in range(n)]
+        return uniform_steps(self.params.steps)
