@@ -10,7 +10,12 @@ sixth joint (wrist_rotate) turns, `gripper_link`, as in the report's URDF-based 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+
+# mujoco picks its GL backend when first imported; the driver's cameras render headless with
+# EGL, so a process that imports this module first must not pin another backend.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 import numpy as np

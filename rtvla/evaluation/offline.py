@@ -258,7 +258,7 @@ class OfflineEvaluator:
             )
             report["velocity_field"]["plot"] = str(plot_path)
         json_path = out / JSON_NAME
-        json_path.write_text(json.dumps(_finite(report), indent=2) + "\n")
+        json_path.write_text(json.dumps(json_safe(report), indent=2) + "\n")
         return OfflineResult(report, json_path, plot_path)
 
 
@@ -270,14 +270,14 @@ def _ratio(a: float, b: float) -> float:
     return a / b if b and math.isfinite(a) and math.isfinite(b) else math.nan
 
 
-def _finite(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """NaN and inf become null: JSON has no such numbers."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 

@@ -1,0 +1,220 @@
+"""Offline joint MAE of two-stage 2 NFE vs Euler 10 NFE and uniform 2-step Euler (issue 4).
+
+Collects scripted-expert transfer-cube demonstrations in MuJoCo (or takes a LeRobot dataset),
+trains two models on the same episodes with the same seed, steps and optimizer, one with the
+report's two-stage SnapFlow objective and one with plain flow matching, then runs
+`rtvla offline`'s evaluator on the held-out episodes for each and prints the ratios the
+targets name:
+
+    two-stage / Euler-10 joint MAE   <= 1.05    (both models)
+    two-stage / uniform-2 joint MAE  <= 0.80    (both models)
+
+    python benchmarks/offline_samplers.py                          # ~10 min on 2 CPU cores
+    python benchmarks/offline_samplers.py --episodes 40 --steps 6000 --device cuda
+    python benchmarks/offline_samplers.py --dataset data/sim_transfer_cube --cameras top
+
+Everything lands in --out (dataset, checkpoints, offline.json and PNG per model); a second run
+with the same arguments reuses the dataset and finished checkpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from rtvla.evaluation.config import OfflineConfig
+from rtvla.evaluation.offline import OfflineEvaluator, format_table, json_safe
+from rtvla.training.checkpoint import load_checkpoint
+from rtvla.training.config import TrainConfig
+from rtvla.training.trainer import Trainer
+
+TARGET_VS_EULER10 = 1.05
+TARGET_VS_UNIFORM2 = 0.80
+OBJECTIVES = ("two_stage", "flow_matching")
+
+
+def collect(root: Path, episodes: int, cameras: list[str], size: int, seed: int) -> Path:
+    """Scripted-expert transfer-cube episodes (successful or not) as a LeRobot dataset."""
+    from rtvla.datasets import LeRobotDataset, LeRobotWriter
+    from rtvla.robots.mujoco_aloha.driver import MujocoAlohaParams
+    from rtvla.robots.mujoco_aloha.rollout import run_episodes
+
+    if (root / "meta" / "info.json").exists():
+        ds = LeRobotDataset(root)
+        if ds.num_episodes == episodes:
+            print(f"dataset: reusing {root} ({ds.num_episodes} episodes, {ds.num_frames} frames)")
+            return root
+        raise SystemExit(f"{root} holds {ds.num_episodes} episodes, not {episodes}: remove it")
+    params = MujocoAlohaParams(task="transfer_cube", cameras=cameras, width=size, height=size)
+    writer = LeRobotWriter(
+        root,
+        fps=50,
+        robot_type="aloha_sim",
+        features={"observation.state": (14,), "action": (14,)},
+        cameras=cameras,
+        image_shape=(size, size, 3),
+    )
+    start, successes = time.perf_counter(), 0
+    seeds = [seed * 10_000 + i for i in range(episodes)]
+    for ep in run_episodes(params, seeds, keep_images=bool(cameras)):
+        frames = {"observation.state": ep.states, "action": ep.actions}
+        frames.update({f"observation.images.{k}": v for k, v in ep.images.items()})
+        writer.add_episode(frames=frames, task=ep.prompt, metadata={"success": ep.success})
+        successes += int(ep.success)
+    writer.finalize()
+    print(
+        f"dataset: collected {episodes} expert episodes ({successes} successful) in "
+        f"{time.perf_counter() - start:.0f} s -> {root}"
+    )
+    return root
+
+
+def train(args: argparse.Namespace, dataset: Path, objective: str) -> Path:
+    out = Path(args.out) / objective
+    last = out / "last.pt"
+    if last.exists() and load_checkpoint(last).step == args.steps:
+        print(f"{objective}: reusing {last}")
+        return last
+    config = TrainConfig.model_validate(
+        {
+            "name": objective,
+            "seed": args.seed,
+            "out_dir": str(out),
+            "steps": args.steps,
+            "batch_size": args.batch_size,
+            "device": args.device,
+            "torch_threads": args.threads,
+            "progress": not args.no_progress,
+            "dataset": {"kind": "lerobot", "root": str(dataset), "val_episodes": args.val_episodes},
+            "model": {
+                "action_dim": 14,
+                "state_dim": 14,
+                "horizon": args.horizon,
+                "cameras": args.cameras,
+                "image_size": args.image_size,
+                "patch_size": args.patch_size,
+                "width": args.width,
+                "heads": 4,
+                "prefix_layers": 2,
+                "expert_layers": 4,
+            },
+            "objective": {"name": objective},
+            "optimizer": {
+                "lr": args.lr,
+                "end_lr": args.lr / 10,
+                "warmup_steps": min(200, args.steps // 10),
+            },
+            "validation": {"every": max(1, args.steps // 4), "windows": 128},
+            "checkpoint_every": max(1, args.steps // 4),
+        }
+    )
+    start = time.perf_counter()
+    result = Trainer(config).run()
+    print(
+        f"{objective}: {result.step} steps in {time.perf_counter() - start:.0f} s "
+        f"({result.steps_per_s:.1f} steps/s), val_loss {result.history[-1]['val_loss']:.4f}"
+    )
+    return result.checkpoint
+
+
+def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, objective: str) -> dict:
+    config = OfflineConfig.model_validate(
+        {
+            "name": f"{objective} model",
+            "checkpoint": str(ckpt),
+            "dataset": str(dataset),
+            "held_out": args.val_episodes,
+            "windows": args.windows,
+            "samplers": [
+                {"name": "euler", "params": {"steps": 10}, "label": "euler10"},
+                {"name": "uniform2"},
+                {"name": "two_stage"},
+            ],
+            "velocity_field": {"steps": 10, "windows": 32},
+            "seed": args.seed,
+            "device": args.device,
+            "torch_threads": args.threads,
+            "out_dir": str(Path(args.out) / objective / "offline"),
+            "progress": not args.no_progress,
+        }
+    )
+    result = OfflineEvaluator(config).run()
+    print(format_table(result.report))
+    return result.report
+
+
+def summary(reports: dict[str, dict], args: argparse.Namespace, frames: str) -> str:
+    lines = [
+        "",
+        f"Offline joint MAE (12 arm joints, rad), held-out episodes; data: {frames}; "
+        f"training: {args.steps} steps, batch {args.batch_size}, same seed and data per model",
+        f"{'model':<15}{'euler10':>10}{'uniform2':>10}{'two_stage':>11}"
+        f"{'ts/e10':>9}{'<=1.05':>8}{'ts/u2':>8}{'<=0.80':>8}",
+    ]
+    for objective, rep in reports.items():
+        s = rep["samplers"]
+        e10, u2, ts = (s[k]["joint_mae"] for k in ("euler10", "uniform2", "two_stage"))
+        r1, r2 = ts / e10, ts / u2
+        lines.append(
+            f"{objective:<15}{e10:>10.5f}{u2:>10.5f}{ts:>11.5f}{r1:>9.3f}"
+            f"{'yes' if r1 <= TARGET_VS_EULER10 else 'NO':>8}{r2:>8.3f}"
+            f"{'yes' if r2 <= TARGET_VS_UNIFORM2 else 'NO':>8}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--dataset", help="use this LeRobot dataset instead of collecting one")
+    p.add_argument("--episodes", type=int, default=30, help="episodes to collect")
+    p.add_argument("--val-episodes", type=int, default=3, help="held out (the last ones)")
+    p.add_argument("--cameras", nargs="*", default=["top"], help="cameras ([] = state only)")
+    p.add_argument("--camera-size", type=int, default=64, help="rendered image size")
+    p.add_argument("--image-size", type=int, default=64, help="model input image size")
+    p.add_argument("--patch-size", type=int, default=8)
+    p.add_argument("--width", type=int, default=128)
+    p.add_argument("--horizon", type=int, default=50)
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--windows", type=int, default=256, help="evaluated held-out frames")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default="results/bench_offline_samplers")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.dataset:
+        dataset = Path(args.dataset)
+    else:
+        dataset = collect(out / "data", args.episodes, args.cameras, args.camera_size, args.seed)
+    from rtvla.datasets import LeRobotDataset
+
+    ds = LeRobotDataset(dataset)
+    frames = (
+        f"{ds.num_episodes} episodes / {ds.num_frames} frames "
+        f"({args.val_episodes} held out), cameras {args.cameras or 'none'}"
+    )
+    reports = {}
+    for objective in OBJECTIVES:
+        ckpt = train(args, dataset, objective)
+        reports[objective] = evaluate(args, dataset, ckpt, objective)
+    text = summary(reports, args, frames)
+    print(text)
+    (out / "summary.txt").write_text(text + "\n")
+    (out / "summary.json").write_text(
+        json.dumps(json_safe({"args": vars(args), "reports": reports}), indent=2)
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
