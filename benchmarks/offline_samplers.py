@@ -50,7 +50,14 @@ def collect(root: Path, episodes: int, cameras: list[str], size: int, seed: int)
             print(f"dataset: reusing {root} ({ds.num_episodes} episodes, {ds.num_frames} frames)")
             return root
         raise SystemExit(f"{root} holds {ds.num_episodes} episodes, not {episodes}: remove it")
-    params = MujocoAlohaParams(task="transfer_cube", cameras=cameras, width=size, height=size)
+    off = {"kind": "off"}  # as configs/collect_transfer_cube.yaml: a demonstration is the plan
+    params = MujocoAlohaParams(
+        task="transfer_cube",
+        cameras=cameras,
+        width=size,
+        height=size,
+        latency={"camera_offset": off, "camera_readout": off, "proprio": off, "command": off},
+    )
     writer = LeRobotWriter(
         root,
         fps=50,
@@ -186,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--out", default="results/bench_offline_samplers")
+    p.add_argument("--out", default="runs/bench_offline_samplers")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)

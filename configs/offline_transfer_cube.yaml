@@ -1,6 +1,6 @@
 # Offline evaluation on held-out transfer-cube demonstrations (the report's sec. 6.2, App. D):
-#   rtvla collect ... (sim transfer-cube demonstrations, a LeRobot dataset)
-#   rtvla train configs/train_images.yaml --dataset data/sim_transfer_cube
+#   rtvla collect configs/collect_transfer_cube.yaml --episodes 50 --out data/transfer_cube
+#   rtvla train configs/train_images.yaml --dataset data/transfer_cube
 #   rtvla offline configs/offline_transfer_cube.yaml
 # Paths can be overridden: --checkpoint CKPT --dataset DIR --out DIR --windows N.
 # Each selected frame is one policy call on its recorded observation; chunk[0] is compared with
@@ -8,7 +8,7 @@
 # frames and the same initial noise per frame.
 name: offline_transfer_cube
 checkpoint: checkpoints/train_images/best.pt
-dataset: data/sim_transfer_cube
+dataset: data/transfer_cube
 # Held-out episodes: leave both unset to use the last `dataset.val_episodes` episodes the
 # checkpoint was trained without; or set `held_out: N` (last N) or `episodes: [i, j, ...]`.
 held_out: null
@@ -29,5 +29,5 @@ fk:                      # TCP errors by MuJoCo forward kinematics of the ALOHA 
 seed: 0
 device: cpu
 torch_threads: 2
-out_dir: results/offline_transfer_cube
+out_dir: runs/offline_transfer_cube
 progress: true

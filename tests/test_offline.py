@@ -371,3 +371,22 @@ def test_offline_command_reports_bad_input(tiny_setup, capsys):
     assert "nope" in capsys.readouterr().err
     assert main(["offline", offline_yaml(root, ckpt), "--checkpoint", str(root / "x.pt")]) == 2
     assert "checkpoint not found" in capsys.readouterr().err
+
+
+def test_several_actions_per_window_stop_at_the_episode_end(tiny_setup):
+    from rtvla.evaluation.offline import OfflineEvaluator
+
+    root, ckpt, _ = tiny_setup
+    path = offline_yaml(
+        root, ckpt, windows=None, actions_per_window=3, fk=None, out_dir=str(root / "o3")
+    )
+    with open(path) as f:
+        raw = yaml.safe_load(f)
+    raw["velocity_field"]["enabled"] = False
+    raw["samplers"] = [{"name": "uniform2"}]
+    report = OfflineEvaluator(OfflineConfig.model_validate(raw)).run().report
+    assert report["windows"] == 30  # every frame of the held-out episode
+    assert report["compared_actions"] == 28 * 3 + 2 + 1
+    raw["actions_per_window"] = 9
+    with pytest.raises(ValueError, match="exceeds the chunk length 8"):
+        OfflineEvaluator(OfflineConfig.model_validate(raw))

@@ -76,7 +76,7 @@ class OfflineConfig(Strict):
     seed: int = Field(0, ge=0, description="noise seed; every sampler gets the same noise")
     device: str = "cpu"
     torch_threads: int | None = Field(None, ge=1)
-    out_dir: str = "results/offline"
+    out_dir: str = "runs/offline"
     progress: bool = True
 
     @model_validator(mode="after")
