@@ -195,7 +195,12 @@ def test_recording_sampler_records_each_euler_velocity():
 
 def test_episode_and_window_selection():
     cfg = OfflineConfig(checkpoint="c", dataset="d", samplers=[{"name": "euler"}])
-    assert select_episodes(cfg, [0, 1, 2, 3], {"dataset": {"val_episodes": 2}})[0] == [2, 3]
+    eps, how = select_episodes(cfg, [0, 1, 2, 3], {"dataset": {"val_episodes": 2}})
+    assert (
+        eps == [2, 3] and "but the checkpoint was trained on" in how
+    )  # the split may not be this data's
+    same = {"dataset": {"val_episodes": 1, "kind": "lerobot", "root": "d"}}
+    assert select_episodes(cfg, [0, 1, 2, 3], same) == ([3], "last 1 (checkpoint val_episodes)")
     with pytest.raises(ValueError, match="no held-out episodes"):
         select_episodes(cfg, [0, 1], {})
     cfg = cfg.model_copy(update={"episodes": [1, 7]})

@@ -66,8 +66,17 @@ def select_episodes(
     n = config.held_out
     how = "held_out"
     if n is None:
-        n = (train_config.get("dataset") or {}).get("val_episodes")
+        trained_on = train_config.get("dataset") or {}
+        n = trained_on.get("val_episodes")
         how = "checkpoint val_episodes"
+        root = trained_on.get("root")
+        if n is not None and (
+            trained_on.get("kind") != "lerobot"
+            or not root
+            or Path(root).resolve() != Path(config.dataset).resolve()
+        ):
+            how += f", but the checkpoint was trained on {root or trained_on.get('kind')!r}"
+            log.warning("held-out split taken from a checkpoint trained on other data", how=how)
     if n is None:
         raise ValueError(
             "no held-out episodes: set episodes or held_out (the checkpoint does not record the "
