@@ -1,9 +1,9 @@
 """Time per policy call for Euler N = 1, 2, 5, 10 and the two-stage sampler.
 
-Same model, same request, calls interleaved round-robin across samplers (so load drift on a
-shared machine hits all of them alike), median of many calls. Fits T(N) = T_cond + N T_step
-on the Euler points and compares with the report (RTX 4090 D, pi0.5 in JAX: T_cond 12.06 ms,
-T_step 4.95 ms, 10 NFE 61.557 ms, two-stage 21.956 ms, 2.804x).
+Same model, same request, calls interleaved across samplers in a shuffled order each round
+(so load drift on a shared machine hits all of them alike), median of many calls. Fits
+T(N) = T_cond + N T_step on the Euler points and compares with the report (RTX 4090 D, pi0.5
+in JAX: T_cond 12.06 ms, T_step 4.95 ms, 10 NFE 61.557 ms, two-stage 21.956 ms, 2.804x).
 
     python benchmarks/sampler_cost.py                       # default model, random weights
     python benchmarks/sampler_cost.py --checkpoint ckpt.pt --device cuda --calls 200
@@ -100,8 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     request = make_request(config, 224)
     times: dict[str, list[float]] = {label: [] for label in samplers}
     cond: list[float] = []
+    order = np.random.default_rng(0)
+    labels = list(samplers)
     for rnd in range(args.warmup + args.calls):
-        for label, sampler in samplers.items():
+        for i in order.permutation(len(labels)):  # no sampler always follows the same one
+            label, sampler = labels[i], samplers[labels[i]]
             backend.sampler = sampler
             t0 = time.perf_counter()
             reply = backend.infer(request)
