@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import collections
 import os
-import queue
 import threading
 from dataclasses import dataclass, field
 
@@ -96,9 +95,12 @@ class CameraRig:
         self._next_index = 0
         self._last_received = {n: -np.inf for n in self.names}
         self.renderer: FrameRenderer | None = None
-        self._queue: queue.Queue | None = None
+        self._frames_lock = threading.Lock()  # frames are appended and read by several threads
+        self._work = threading.Event()
+        self._closing = False
         self._thread: threading.Thread | None = None
-        self.render_late = 0
+        self.render_late = 0  # observations that found their newest frame not yet rendered
+        self.frames_skipped = 0  # frames the render thread skipped for a newer one
 
     @property
     def enabled(self) -> bool:
@@ -111,9 +113,10 @@ class CameraRig:
         self.rng = rng
         self.t0 = t0
         self._next_index = 0
-        for name in self.names:
-            self.frames[name].clear()
-            self._last_received[name] = -np.inf
+        with self._frames_lock:
+            for name in self.names:
+                self.frames[name].clear()
+                self._last_received[name] = -np.inf
         for k in range(-PREROLL_FRAMES, 0):
             self._acquire(k, t0 + k / self.fps, qpos0)
 
@@ -130,13 +133,15 @@ class CameraRig:
             received = max(stamp + self.readout.sample(self.rng), self._last_received[name])
             self._last_received[name] = received
             frame = Frame(k, t_acq, stamp, received, qpos.copy())
-            self.frames[name].append(frame)
-            if self._queue is not None:
-                self._queue.put((name, frame))
+            with self._frames_lock:
+                self.frames[name].append(frame)
+        if self._thread is not None:
+            self._work.set()
 
     def latest(self, name: str, now: float) -> Frame | None:
         """The newest frame of camera `name` the host has received by `now`, rendered."""
-        frames = self.frames[name]
+        with self._frames_lock:
+            frames = list(self.frames[name])
         for frame in reversed(frames):
             if frame.received > now + 1e-9:
                 continue
@@ -157,12 +162,17 @@ class CameraRig:
     # --- real time: a render thread ------------------------------------------------------
 
     def start_thread(self) -> None:
-        """Render every acquired frame in a background thread (real clock)."""
+        """Render acquired frames in a background thread (real clock).
+
+        The thread always renders the newest unrendered frame of each camera and skips older
+        ones: when rendering cannot keep up with the frame rate, images get sparser, never
+        staler.
+        """
         if not self.enabled or self._thread is not None:
             return
-        self._queue = queue.Queue()
         started = threading.Event()
         errors: list[BaseException] = []
+        self._closing = False
 
         def work() -> None:
             try:
@@ -173,13 +183,21 @@ class CameraRig:
                 return
             started.set()
             try:
-                while True:
-                    item = self._queue.get()
-                    if item is None:
-                        return
-                    name, frame = item
-                    frame.image = renderer.render(frame.qpos, name)
-                    frame.ready.set()
+                while not self._closing:
+                    self._work.wait(0.1)
+                    self._work.clear()
+                    for name in self.names:
+                        with self._frames_lock:
+                            todo = [f for f in self.frames[name] if f.image is None]
+                        if not todo:
+                            continue
+                        for old in todo[:-1]:
+                            if not old.ready.is_set():
+                                old.ready.set()  # skipped: it will never have an image
+                                self.frames_skipped += 1
+                        newest = todo[-1]
+                        newest.image = renderer.render(newest.qpos, name)
+                        newest.ready.set()
             finally:
                 renderer.close()
 
@@ -188,19 +206,15 @@ class CameraRig:
         started.wait()
         if errors:
             self._thread = None
-            self._queue = None
             raise errors[0]
-        for name in self.names:  # frames acquired before the thread existed
-            for frame in self.frames[name]:
-                if frame.image is None:
-                    self._queue.put((name, frame))
+        self._work.set()  # frames acquired before the thread existed
 
     def close(self) -> None:
-        if self._thread is not None and self._queue is not None:
-            self._queue.put(None)
+        if self._thread is not None:
+            self._closing = True
+            self._work.set()
             self._thread.join(timeout=5)
         self._thread = None
-        self._queue = None
         if self.renderer is not None:
             self.renderer.close()
             self.renderer = None

@@ -281,6 +281,7 @@ class MujocoAlohaRobot(Robot):
             "commands": self.commands,
             "clamped": self.clamped,
             "render_late": sum(c.render_late for _, c in self._models.values()),
+            "frames_skipped": sum(c.frames_skipped for _, c in self._models.values()),
         }
         if self._physics is not None:
             out["physics_lag"] = self._physics.lag_stats()

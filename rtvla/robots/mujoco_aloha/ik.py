@@ -45,6 +45,9 @@ class ArmIK:
         self._cur = np.zeros(4)
         self._err_quat = np.zeros(4)
         self._vel = np.zeros(3)
+        self._damp = (damping**2) * np.eye(6)
+        self._jac = np.zeros((6, 6))
+        self._err = np.zeros(6)
 
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Grasp point position and gripper rotation matrix for arm joints q (6,)."""
@@ -72,22 +75,23 @@ class ArmIK:
             mujoco.mj_comPos(m, d)
             cur_rot = d.xmat[self.body].reshape(3, 3)
             point = d.xpos[self.body] + cur_rot @ GRASP_OFFSET
-            e_pos = pos - point
+            err = self._err
+            err[:3] = pos - point
             mujoco.mju_mat2Quat(self._cur, d.xmat[self.body])
             mujoco.mju_negQuat(self._err_quat, self._cur)
             mujoco.mju_mulQuat(self._err_quat, self._quat, self._err_quat)
             mujoco.mju_quat2Vel(self._vel, self._err_quat, 1.0)
-            e_rot = self._vel * self.rot_weight
-            err = np.concatenate([e_pos, e_rot])
-            err_norm = float(np.linalg.norm(err))
+            err[3:] = self._vel * self.rot_weight
+            err_norm = float(np.sqrt(err @ err))
             if err_norm < tol:
                 break
             mujoco.mj_jac(m, d, self._jacp, self._jacr, point, self.body)
-            jac = np.vstack([self._jacp[:, self.dofs], self._jacr[:, self.dofs] * self.rot_weight])
-            lhs = jac @ jac.T + (self.damping**2) * np.eye(6)
-            dq = jac.T @ np.linalg.solve(lhs, err)
+            jac = self._jac
+            jac[:3] = self._jacp[:, self.dofs]
+            jac[3:] = self._jacr[:, self.dofs] * self.rot_weight
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + self._damp, err)
             step = np.max(np.abs(dq))
             if step > 0.3:
                 dq *= 0.3 / step
-            q = np.clip(q + dq, self.low, self.high)
+            q = np.minimum(np.maximum(q + dq, self.low), self.high)
         return q, err_norm
