@@ -91,8 +91,12 @@ def real_table(seconds: float, load: int) -> None:
         for p in procs:
             p.start()
         try:
-            for robot in ("kinematic", "mujoco_aloha"):
-                summary, _, agent = run(config(robot, cams, "real", seconds))
+            for robot, cameras in (
+                ("kinematic", []),
+                ("mujoco_aloha", []),
+                ("mujoco_aloha", cams),
+            ):
+                summary, _, agent = run(config(robot, cameras, "real", seconds))
                 late = summary["publish_lateness_ms"]
                 info = agent.robot.describe()
                 lag = info.get("physics_lag", {})
@@ -100,8 +104,9 @@ def real_table(seconds: float, load: int) -> None:
                 def f(v):
                     return "-" if v is None else f"{v:.2f}"
 
+                label = robot if robot == "kinematic" else f"mujoco {len(cameras)} cams"
                 print(
-                    f"  {robot:<14} {n_load:>4} {f(lag.get('p50_ms')):>8} "
+                    f"  {label:<14} {n_load:>4} {f(lag.get('p50_ms')):>8} "
                     f"{f(lag.get('p99_ms')):>8} {f(lag.get('max_ms')):>8} {f(late['p50']):>9} "
                     f"{f(late['p99']):>9} {f(late['max']):>9} {summary['missed_ticks']:>7}"
                     f" {info.get('render_late', '-'):>7}"
@@ -120,8 +125,10 @@ def main() -> None:
     args = ap.parse_args()
     logs.configure("console", "warning")
     print(f"cpus: {mp.cpu_count()}")
-    virtual_table(args.virtual_seconds)
-    real_table(args.real_seconds, args.load)
+    if args.virtual_seconds > 0:
+        virtual_table(args.virtual_seconds)
+    if args.real_seconds > 0:
+        real_table(args.real_seconds, args.load)
 
 
 if __name__ == "__main__":

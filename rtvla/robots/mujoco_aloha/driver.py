@@ -167,6 +167,8 @@ class MujocoAlohaRobot(Robot):
             self._reset_now(seed)
         if restart:
             self._start_threads()
+        if self._physics is not None:
+            self._physics.clear_lag()  # the figure is about episodes, not start-up
         return self.prompt
 
     async def stop(self) -> None:

@@ -59,6 +59,10 @@ class RealtimePhysics:
         except BaseException as exc:  # surfaced by the driver on its next call
             self.error = exc
 
+    def clear_lag(self) -> None:
+        """Start the lag statistics afresh (at an episode start)."""
+        self.lag.clear()
+
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
