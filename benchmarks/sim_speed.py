@@ -79,9 +79,7 @@ def virtual_table(seconds: float) -> None:
 
 
 def real_table(seconds: float, load: int) -> None:
-    print(
-        f"\nreal time, {seconds:.0f} s per run, three 224x224 cameras, policy in a subprocess, ms"
-    )
+    print(f"\nreal time, {seconds:.0f} s per run, 224x224 cameras, policy in a subprocess, ms")
     head = f"  {'robot':<14} {'load':>4} {'lag p50':>8} {'lag p99':>8} {'lag max':>8}"
     print(head + f" {'late p50':>9} {'late p99':>9} {'late max':>9} {'missed':>7} {'r-late':>7}")
     cams = ["top", "left_wrist", "right_wrist"]
