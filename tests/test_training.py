@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import structlog
 import torch
 import yaml
 
@@ -21,6 +22,13 @@ from rtvla.training.schedule import learning_rate
 from rtvla.training.synthetic import generate_episodes
 from rtvla.training.trainer import Trainer
 from tests.flow_util import one_torch_thread, tiny_config, tiny_model  # noqa: F401
+
+
+@pytest.fixture(autouse=True)
+def _reset_logging():
+    """The CLI binds structlog to the (captured) stderr of the moment; unbind it after."""
+    yield
+    structlog.reset_defaults()
 
 
 def ramp_episode(n: int, dim: int, offset: float) -> dict:
@@ -105,6 +113,9 @@ def test_training_reduces_validation_loss(tmp_path, objective):
     assert any("val_loss" in x for x in lines) and any("grad_norm" in x for x in lines)
     assert (tmp_path / "best.pt").exists()
     assert load_checkpoint(tmp_path / "last.pt").step == 150
+    shipped = load_checkpoint(tmp_path / "model.pt")
+    assert shipped.step == 150 and shipped.optimizer_state is None
+    assert (tmp_path / "model.pt").stat().st_size < 0.5 * (tmp_path / "last.pt").stat().st_size
 
 
 def test_validation_metrics_are_reproducible():

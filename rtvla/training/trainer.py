@@ -212,5 +212,9 @@ class Trainer:
             if self.step % c.checkpoint_every == 0 or self.step == end:
                 save_checkpoint(last, self.checkpoint())
         bar.close()
+        if self.step == c.steps:  # finished: a weights-only file, a third the size, to ship
+            weights = self.checkpoint()
+            weights.optimizer_state = weights.generator_state = None
+            save_checkpoint(self.out_dir / "model.pt", weights)
         sps = computed / compute_s if computed else float("nan")
         return TrainResult(last, self.step, history, sps)
