@@ -239,3 +239,21 @@ def test_real_clock_physics_tracks_wall_time_off_the_loop():
     assert "top" in obs.images
     lag = robot.describe()["physics_lag"]
     assert lag["p50_ms"] is not None and lag["p50_ms"] < 10
+
+
+def test_render_subprocess_draws_the_same_image_as_inline():
+    from rtvla.robots.mujoco_aloha.cameras import FrameRenderer
+    from rtvla.robots.mujoco_aloha.render_worker import ProcessRenderer, SceneKey
+
+    robot, _ = make(VirtualClock(), cameras=["top"], width=64, height=48)
+    model, qpos = robot.core.model, robot.core.data.qpos.copy()
+    qpos[0] += 0.4  # not the start pose
+    inline = FrameRenderer(model, 64, 48)
+    remote = ProcessRenderer(SceneKey("transfer_cube", robot.condition), 64, 48)
+    try:
+        for cam in ("top", "left_wrist"):
+            np.testing.assert_array_equal(inline.render(qpos, cam), remote.render(qpos, cam))
+    finally:
+        inline.close()
+        remote.close()
+    assert not remote.proc.is_alive()

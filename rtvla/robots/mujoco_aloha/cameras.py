@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from rtvla.robots.delays import DelaySpec
+from rtvla.robots.mujoco_aloha.render_worker import ProcessRenderer, SceneKey
 
 PREROLL_FRAMES = 3
 
@@ -77,12 +78,14 @@ class CameraRig:
         offset: DelaySpec,
         readout: DelaySpec,
         dt: float,
+        scene: SceneKey | None = None,
     ) -> None:
         for name in names:
             if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name) < 0:
                 cams = [model.camera(i).name for i in range(model.ncam)]
                 raise ValueError(f"robot.params.cameras: the scene has no camera {name!r} ({cams})")
         self.model = model
+        self.scene = scene  # lets a render subprocess rebuild the model
         self.names = list(names)
         self.width, self.height, self.fps = width, height, fps
         self.offset, self.readout = offset, readout
@@ -161,12 +164,13 @@ class CameraRig:
 
     # --- real time: a render thread ------------------------------------------------------
 
-    def start_thread(self) -> None:
-        """Render acquired frames in a background thread (real clock).
+    def start_thread(self, worker: str = "process") -> None:
+        """Render acquired frames in the background (real clock).
 
-        The thread always renders the newest unrendered frame of each camera and skips older
+        A thread always renders the newest unrendered frame of each camera and skips older
         ones: when rendering cannot keep up with the frame rate, images get sparser, never
-        staler.
+        staler. With `worker="process"` the thread only dispatches to a low-priority render
+        subprocess (see render_worker.py); with "thread" it renders itself.
         """
         if not self.enabled or self._thread is not None:
             return
@@ -176,7 +180,10 @@ class CameraRig:
 
         def work() -> None:
             try:
-                renderer = FrameRenderer(self.model, self.width, self.height)
+                if worker == "process" and self.scene is not None:
+                    renderer = ProcessRenderer(self.scene, self.width, self.height)
+                else:
+                    renderer = FrameRenderer(self.model, self.width, self.height)
             except BaseException as exc:
                 errors.append(exc)
                 started.set()
@@ -188,7 +195,11 @@ class CameraRig:
                     self._work.clear()
                     for name in self.names:
                         with self._frames_lock:
-                            todo = [f for f in self.frames[name] if f.image is None]
+                            todo = [
+                                f
+                                for f in self.frames[name]
+                                if f.image is None and not f.ready.is_set()
+                            ]
                         if not todo:
                             continue
                         for old in todo[:-1]:

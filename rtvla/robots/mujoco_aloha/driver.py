@@ -2,8 +2,8 @@
 
 Time model. Under the virtual clock the physics advances lazily to `clock.now()` whenever
 the driver is observed or asked for its episode status, so it is exactly reproducible from
-the seeds. Under the real clock a physics thread keeps it at wall time and a render thread
-draws camera frames, so neither runs on the event loop.
+the seeds. Under the real clock a physics thread keeps it at wall time and a low-priority
+render subprocess draws camera frames (`render_worker`), so neither runs on the event loop.
 
 What an observation carries (the times a real driver would report):
 - `state`: 14-D joints (per arm 6 angles + gripper 0 closed .. 1 open) as the host sees them
@@ -29,6 +29,7 @@ from rtvla.interfaces.robot import EpisodeStatus, Robot, RobotContext, RobotSpec
 from rtvla.robots.mujoco_aloha.cameras import CameraRig
 from rtvla.robots.mujoco_aloha.latency import LatencyChain
 from rtvla.robots.mujoco_aloha.realtime import RealtimePhysics
+from rtvla.robots.mujoco_aloha.render_worker import SceneKey
 from rtvla.robots.mujoco_aloha.scene import JOINT_NAMES
 from rtvla.robots.mujoco_aloha.sim import SimCore
 from rtvla.robots.mujoco_aloha.tasks import TASKS, get_task
@@ -56,6 +57,9 @@ class MujocoAlohaParams(BaseModel):
     )
     history_s: float = Field(1.0, gt=0.1, description="state history kept for delayed reads")
     offscreen_samples: int = Field(0, ge=0, le=8, description="multisampling (slow on a CPU)")
+    render_worker: Literal["process", "thread"] = Field(
+        "process", description="real clock: render in a low-priority subprocess or a thread"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> MujocoAlohaParams:
@@ -114,6 +118,7 @@ class MujocoAlohaRobot(Robot):
                 p.latency.camera_offset,
                 p.latency.camera_readout,
                 core.dt,
+                SceneKey(self.task.name, condition, p.offscreen_samples),
             )
             core.on_step = lambda step, t, core=core, cams=cams: cams.on_step(
                 step, t, core.data.qpos
@@ -144,7 +149,7 @@ class MujocoAlohaRobot(Robot):
             self._start_threads()
 
     def _start_threads(self) -> None:
-        self.cams.start_thread()
+        self.cams.start_thread(self.params.render_worker)
         self._physics = RealtimePhysics(self.core, self._lock, self.ctx.clock.now)
         self._physics.start()
 
