@@ -127,3 +127,22 @@ def test_checkpoint_size_of_the_default_model(tmp_path):
     path = write_checkpoint(tmp_path / "d.pt", config)
     size_mb = path.stat().st_size / 1e6
     assert size_mb < 12, size_mb
+
+
+def test_init_from_loads_weights_with_a_fresh_schedule(tmp_path):
+    Trainer(train_config(tmp_path / "a", 3)).run()
+    ckpt = load_checkpoint(tmp_path / "a" / "last.pt")
+    fine = Trainer(
+        train_config(tmp_path / "b", 4, init_from=str(tmp_path / "a" / "last.pt")),
+    )
+    assert fine.step == 0
+    for name, value in fine.model.state_dict().items():
+        assert torch.equal(value, ckpt.model_state[name]), name
+    other = train_config(
+        tmp_path / "c",
+        4,
+        init_from=str(tmp_path / "a" / "last.pt"),
+        model=tiny_config(expert_layers=3).model_dump(),
+    )
+    with pytest.raises(CheckpointError, match="expert_layers: 2 != 3"):
+        Trainer(other)

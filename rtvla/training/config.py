@@ -77,3 +77,8 @@ class TrainConfig(Strict):
     device: str = "cpu"
     torch_threads: int | None = Field(None, ge=1)
     progress: bool = True
+    init_from: str | None = Field(
+        None,
+        description="start from this checkpoint's weights (same model config) with a fresh "
+        "optimizer and schedule: e.g. fine-tune a flow-matching model with two_stage",
+    )

@@ -106,6 +106,16 @@ class Trainer:
         self.best_val = math.inf
         if resume is not None:
             self._resume(resume)
+        elif c.init_from:
+            self._init_from(c.init_from)
+
+    def _init_from(self, path: str | Path) -> None:
+        try:
+            ckpt = load_checkpoint(path, expect=self.config.model)
+        except CheckpointError as exc:
+            raise CheckpointError(f"cannot initialize from it: {exc}") from exc
+        self.model.load_state_dict(ckpt.model_state)
+        log.info("initialized weights", checkpoint=str(path), its_step=ckpt.step)
 
     def _resume(self, path: str | Path) -> None:
         try:
