@@ -239,16 +239,9 @@ class ExpertPlanner:
             for k in range(steps):
                 t = k / CONTROL_HZ
                 pos, rot, grip = path.at(t)
-                # Two seeds: the previous step (continuity) and the joint-space line between
-                # the waypoint solutions (their branch); a jump in the joints costs as much as
-                # a millimetre of error per 0.02 rad.
-                best = None
-                for guess in (q_prev, key_at(t)):
-                    cand, cerr = ik.solve(pos, rot, guess, iters=30)
-                    cost = cerr * 1e3 + 50.0 * float(np.abs(cand - q_prev).max())
-                    if best is None or cost < best[0]:
-                        best = (cost, cand, cerr)
-                _, q, err = best
+                # Continuity from the previous step, with the joint-space line between the
+                # waypoint solutions as a weak prior: it keeps the waypoints' IK branch.
+                q, err = ik.solve(pos, rot, q_prev, iters=30, prior=key_at(t))
                 q_prev = q
                 worst = max(worst, err)
                 actions[k, 7 * arm : 7 * arm + 6] = q

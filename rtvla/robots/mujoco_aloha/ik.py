@@ -63,8 +63,16 @@ class ArmIK:
         q_init: np.ndarray,
         iters: int = 60,
         tol: float = 1e-4,
+        prior: np.ndarray | None = None,
+        prior_weight: float = 0.02,
     ) -> tuple[np.ndarray, float]:
-        """Joint angles (6,) reaching the grasp pose, and the final error (m + weighted rad)."""
+        """Joint angles (6,) reaching the grasp pose, and the final error (m + weighted rad).
+
+        With `prior`, each step also pulls the joints weakly towards it (Levenberg-Marquardt
+        with a joint-space prior): that decides the directions the task leaves nearly free,
+        which near the straight-wrist singularity would otherwise spin forearm roll and wrist
+        rotate against each other.
+        """
         m, d = self.model, self.data
         q = np.clip(np.asarray(q_init, dtype=np.float64).copy(), self.low, self.high)
         mujoco.mju_mat2Quat(self._quat, np.asarray(rot, dtype=np.float64).reshape(-1))
@@ -89,7 +97,12 @@ class ArmIK:
             jac = self._jac
             jac[:3] = self._jacp[:, self.dofs]
             jac[3:] = self._jacr[:, self.dofs] * self.rot_weight
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + self._damp, err)
+            if prior is None:
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + self._damp, err)
+            else:
+                mu2 = prior_weight**2
+                lhs = jac.T @ jac + self._damp + mu2 * np.eye(6)
+                dq = np.linalg.solve(lhs, jac.T @ err + mu2 * (prior - q))
             step = np.max(np.abs(dq))
             if step > 0.3:
                 dq *= 0.3 / step
