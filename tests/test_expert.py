@@ -100,3 +100,17 @@ def test_rtvla_run_with_expert_policy_succeeds(tmp_path, config, capsys):
     obs = read_trace(out, "observations")
     assert obs[0]["images"] == {"top": [32, 32, 3]}
     assert obs[-1]["true_times"]["state"] < obs[-1]["sensor_stamps"]["state"]
+
+
+def test_rtvla_run_with_mujoco_is_reproducible(tmp_path):
+    """Same seed, same trajectory through the whole agent (latency chain on, virtual clock)."""
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        args = ["run", "configs/sim_transfer_cube.yaml", "--episodes", "1", "--no-status"]
+        assert cli_main([*args, "--out", str(out), "--set", "robot.params.cameras=[]"]) == 0
+        runs.append(out)
+    for kind in ("observations", "actions"):
+        a, b = (read_trace(r, kind) for r in runs)
+        assert len(a) == len(b) > 100
+        assert a == b
