@@ -113,7 +113,7 @@ class Trainer:
         try:
             ckpt = load_checkpoint(path, expect=self.config.model)
         except CheckpointError as exc:
-            raise CheckpointError(f"cannot initialize from it: {exc}") from exc
+            raise CheckpointError(f"init_from: {exc}") from exc
         self.model.load_state_dict(ckpt.model_state)
         log.info("initialized weights", checkpoint=str(path), its_step=ckpt.step)
 
