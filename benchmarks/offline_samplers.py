@@ -87,6 +87,7 @@ def train(args: argparse.Namespace, dataset: Path, objective: str) -> Path:
     if last.exists() and load_checkpoint(last).step == args.steps:
         print(f"{objective}: reusing {last}")
         return last
+    (out / "metrics.jsonl").unlink(missing_ok=True)  # a fresh run, not appended to a stale one
     config = TrainConfig.model_validate(
         {
             "name": objective,
