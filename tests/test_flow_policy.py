@@ -8,8 +8,10 @@ import time
 import numpy as np
 import pytest
 import torch
+from pydantic import BaseModel, ConfigDict
 
 from rtvla.config.loading import validate
+from rtvla.flow.integrate import SamplerHooks
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.plugins.registry import PluginError
 from rtvla.runtime.agent import Agent
@@ -212,3 +214,43 @@ def test_agent_runs_the_flow_policy_in_virtual_time(ckpt, tmp_path):
     assert s["errors"] == 0 and s["chunks_received"] >= 5
     chunks = trace(tmp_path / "run")["chunks"]
     assert chunks and len(chunks[0]["actions"]) == 8
+
+
+class GuideParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    weight: float = 5.0
+
+
+class GuideTowardPrefix(SamplerHooks):
+    """An RTC-shaped hook (methods.md): one vector-Jacobian product of the denoised estimate
+    per step, pulling the chunk's first positions toward Y."""
+
+    feature = "prefix_guidance"
+    Params = GuideParams
+
+    def __init__(self, params: GuideParams, ctx) -> None:
+        self.weight = params.weight
+        self.y = ctx.prefix
+        self.w = torch.zeros(ctx.chunk_length)
+        self.w[: ctx.delay] = 1.0
+
+    def velocity(self, x, step, velocity):
+        with torch.enable_grad():
+            xg = x.detach().requires_grad_(True)
+            v = velocity(xg, step.t, step.s)
+            x0_hat = xg - step.t * v
+            e = (self.y - x0_hat) * self.w.view(1, -1, 1)
+            (g,) = torch.autograd.grad(x0_hat, xg, e)
+        return v.detach() - self.weight * g
+
+
+def test_hooks_can_take_vector_jacobian_products_through_the_model(ckpt):
+    backend = build_policy("flow", {"checkpoint": str(ckpt)}, "euler", {"steps": 10}, spec())
+    backend.hooks["guide"] = GuideTowardPrefix  # as an rtvla.sampler_hooks entry point would
+    y = np.full((8, 4), 5.0) + np.linspace(-1, 1, 8)[:, None]
+    guided = RequestPlan(delay=4, horizon=4, prefix=y, extra={"sampler_hooks": "guide"})
+    free = RequestPlan(delay=4, horizon=4, prefix=y)
+    err_guided = np.abs(backend.infer(request(guided)).actions[:4] - y[:4]).mean()
+    err_free = np.abs(backend.infer(request(free)).actions[:4] - y[:4]).mean()
+    assert err_guided < 0.5 * err_free
