@@ -174,7 +174,7 @@ def test_train_cli_reports_bad_config(tmp_path, capsys):
 
 
 def test_shipped_train_configs_validate():
-    for name in ("train_state", "train_images"):
+    for name in ("train_state", "train_images", "train_state_finetune"):
         with open(f"configs/{name}.yaml") as f:
             TrainConfig.model_validate(yaml.safe_load(f))
 
