@@ -229,11 +229,20 @@ def test_real_clock_physics_tracks_wall_time_off_the_loop():
             obs = await robot.observe()
             robot.command(START_ACTION, clock.now())
             lags.append(clock.now() - robot.core.time)
+        first_sim_s = robot.core.steps * robot.core.dt
+        # Another condition (another model): physics moves over, images keep coming.
+        await robot.reset(1, 1)
+        t1 = time.monotonic()
+        while time.monotonic() - t1 < 0.5:
+            await asyncio.sleep(0.01)
+            after = await robot.observe()
+        assert robot.condition == "large_pink" and "top" in after.images
+        assert robot.core.episode_time > 0.3
         await robot.stop()
-        return gaps, lags, obs
+        return gaps, lags, obs, first_sim_s
 
-    gaps, lags, obs = asyncio.run(main())
-    assert robot.core.steps * robot.core.dt > 1.3  # physics kept up with 1.5 s of wall time
+    gaps, lags, obs, first_sim_s = asyncio.run(main())
+    assert first_sim_s > 1.3  # physics kept up with 1.5 s of wall time
     assert np.median(lags) < 0.01
     assert np.median(gaps) < 0.012  # the loop was never starved by physics or rendering
     assert "top" in obs.images

@@ -149,24 +149,29 @@ class MujocoAlohaRobot(Robot):
             self._start_threads()
 
     def _start_threads(self) -> None:
-        self.cams.start_thread(self.params.render_worker)
+        self.cams.start_thread(self.params.render_worker)  # no-op if already running
         self._physics = RealtimePhysics(self.core, self._lock, self.ctx.clock.now)
         self._physics.start()
 
-    def _stop_threads(self) -> None:
+    def _stop_physics(self) -> None:
         if self._physics is not None:
             self._physics.stop()
             self._lag_stats = self._physics.lag_stats()
             self._physics = None
+
+    def _stop_threads(self) -> None:
+        self._stop_physics()
         for _, cams in self._models.values():
             cams.close()
 
     async def reset(self, episode: int, seed: int) -> str:
         condition = self.condition_names[episode % len(self.condition_names)]
         self.episode = episode
+        # Another condition is another model: the physics thread moves to it; each model's
+        # renderer stays up (starting a render subprocess takes a second).
         restart = self._physics is not None and condition != self.condition
         if restart:
-            self._stop_threads()
+            self._stop_physics()
         with self._lock:
             self._select(condition)
             self._reset_now(seed)
