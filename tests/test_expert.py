@@ -114,3 +114,19 @@ def test_rtvla_run_with_mujoco_is_reproducible(tmp_path):
         a, b = (read_trace(r, kind) for r in runs)
         assert len(a) == len(b) > 100
         assert a == b
+
+
+def test_expert_jitter_varies_demonstrations_of_one_scene():
+    from rtvla.robots.mujoco_aloha.experts import ExpertPlanner, expert_rng
+    from rtvla.robots.mujoco_aloha.tasks import get_task
+
+    task = get_task("transfer_cube")
+    planner = ExpertPlanner(task.build_model("medium_red"), task, "medium_red")
+    poses = task.sample_poses(np.random.default_rng(3))
+    a = planner.plan(poses, expert_rng(1)).actions
+    b = planner.plan(poses, expert_rng(2)).actions
+    c = planner.plan(poses, expert_rng(1)).actions
+    np.testing.assert_array_equal(a, c)  # seeded: reproducible
+    n = min(len(a), len(b))
+    assert 0.001 < np.abs(a[:n] - b[:n]).max() < 0.5  # different, but only slightly
+    assert np.abs(np.diff(a, axis=0)).max() < 0.1  # smooth joint targets (rad per 20 ms)
