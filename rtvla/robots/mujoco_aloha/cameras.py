@@ -104,6 +104,7 @@ class CameraRig:
         self._thread: threading.Thread | None = None
         self.render_late = 0  # observations that found their newest frame not yet rendered
         self.frames_skipped = 0  # frames the render thread skipped for a newer one
+        self.error: BaseException | None = None  # why the render thread stopped, if it did
 
     @property
     def enabled(self) -> bool:
@@ -143,6 +144,8 @@ class CameraRig:
 
     def latest(self, name: str, now: float) -> Frame | None:
         """The newest frame of camera `name` the host has received by `now`, rendered."""
+        if self.error is not None:
+            raise RuntimeError(f"camera rendering failed: {self.error!r}")
         with self._frames_lock:
             frames = list(self.frames[name])
         for frame in reversed(frames):
@@ -209,6 +212,8 @@ class CameraRig:
                         newest = todo[-1]
                         newest.image = renderer.render(newest.qpos, name)
                         newest.ready.set()
+            except BaseException as exc:  # surfaced by the next observation
+                self.error = exc
             finally:
                 renderer.close()
 

@@ -268,6 +268,8 @@ class MujocoAlohaRobot(Robot):
     # --- episodes ------------------------------------------------------------------------
 
     def episode_status(self) -> EpisodeStatus:
+        """Done at success (stage reward 4) or the time limit; `reward` is the highest stage
+        reached so far, `elapsed_s` the completion time (or the time so far)."""
         self._check_physics()
         lock = self._lock if self._physics is not None else contextlib.nullcontext()
         with lock:
