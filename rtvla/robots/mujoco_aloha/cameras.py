@@ -96,6 +96,7 @@ class CameraRig:
         self.rng = np.random.default_rng(0)
         self.t0 = 0.0
         self._next_index = 0
+        self._next_step = 0
         self._last_received = {n: -np.inf for n in self.names}
         self.renderer: FrameRenderer | None = None
         self._frames_lock = threading.Lock()  # frames are appended and read by several threads
@@ -117,6 +118,7 @@ class CameraRig:
         self.rng = rng
         self.t0 = t0
         self._next_index = 0
+        self._next_step = 0
         with self._frames_lock:
             for name in self.names:
                 self.frames[name].clear()
@@ -126,10 +128,13 @@ class CameraRig:
 
     def on_step(self, step: int, t: float, qpos: np.ndarray) -> None:
         """Called after each physics step (and once for step 0 at reset)."""
-        while self.enabled and self.frame_step(self._next_index) <= step:
-            if self.frame_step(self._next_index) == step:
+        if step < self._next_step or not self.names:
+            return  # the common case: no frame is due at this step
+        while self._next_step <= step:
+            if self._next_step == step:
                 self._acquire(self._next_index, t, qpos)
             self._next_index += 1
+            self._next_step = self.frame_step(self._next_index)
 
     def _acquire(self, k: int, t_acq: float, qpos: np.ndarray) -> None:
         for name in self.names:
