@@ -80,6 +80,10 @@ def test_same_seed_same_trajectory_and_different_seed_differs():
     assert [o.true_times for o in a] == [o.true_times for o in b]
     assert not np.array_equal(sa, sc)  # the latency chain draws differ with the run seed
     assert np.abs(sa[-1] - sa[0]).max() > 0.05  # the robot really moved
+    # Images too: rendering is a pure function of the recorded joint configuration.
+    ia, _ = run_virtual(seed=3, seconds=0.5, cameras=["top"], width=32, height=32)
+    ib, _ = run_virtual(seed=3, seconds=0.5, cameras=["top"], width=32, height=32)
+    np.testing.assert_array_equal(ia[-1].images["top"], ib[-1].images["top"])
 
 
 def test_latency_components_match_their_configuration():
