@@ -27,7 +27,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def config(
-    robot: str, cameras: list[str], clock: str, seconds: float, policy: str = "scripted"
+    robot: str,
+    cameras: list[str],
+    clock: str,
+    seconds: float,
+    policy: str = "scripted",
+    render_processes: int = 0,
 ) -> dict:
     raw = yaml.safe_load((ROOT / "configs" / "sim_transfer_cube.yaml").read_text())
     raw.update({"episodes": None, "duration_s": seconds})
@@ -38,6 +43,7 @@ def config(
     raw["robot"]["params"]["cameras"] = cameras
     raw["robot"]["params"]["conditions"] = ["medium_red"]
     raw["robot"]["params"]["time_limit_s"] = seconds + 1
+    raw["robot"]["params"]["render_processes"] = render_processes
     if policy == "scripted":  # the same cheap policy for every robot: a fair baseline
         raw["policy"] = {"name": "scripted", "params": {"horizon": 50, "amplitude": 0.1}}
     if clock == "real":  # policy compute in a subprocess: what is left is the robot's cost
@@ -64,15 +70,17 @@ def virtual_table(seconds: float) -> None:
     print(f"\nvirtual time, {seconds:.0f} s simulated per run")
     print(f"  {'robot':<28} {'wall s':>7} {'sim s / wall s':>15} {'vs kinematic':>13}")
     cams3 = ["top", "left_wrist", "right_wrist"]
+    pool = max(1, (mp.cpu_count() or 2) - 1)
     rows = [
-        ("kinematic (baseline)", "kinematic", [], "scripted"),
-        ("mujoco_aloha, cameras off", "mujoco_aloha", [], "scripted"),
-        ("mujoco_aloha, 3 x 224x224", "mujoco_aloha", cams3, "scripted"),
-        ("  + expert policy (IK plan)", "mujoco_aloha", [], "expert"),
+        ("kinematic (baseline)", "kinematic", [], "scripted", 0),
+        ("mujoco_aloha, cameras off", "mujoco_aloha", [], "scripted", 0),
+        ("mujoco_aloha, 3 x 224x224", "mujoco_aloha", cams3, "scripted", 0),
+        (f"  rendered ahead, {pool} procs", "mujoco_aloha", cams3, "scripted", pool),
+        ("  + expert policy (IK plan)", "mujoco_aloha", [], "expert", 0),
     ]
     base = None
-    for label, robot, cams, policy in rows:
-        summary, wall, _ = run(config(robot, cams, "virtual", seconds, policy))
+    for label, robot, cams, policy, procs in rows:
+        summary, wall, _ = run(config(robot, cams, "virtual", seconds, policy, procs))
         speed = summary["clock_time_s"] / wall
         base = base or speed
         print(f"  {label:<28} {wall:>7.2f} {speed:>15.1f} {speed / base:>12.2f}x")

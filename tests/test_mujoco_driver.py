@@ -270,3 +270,15 @@ def test_render_subprocess_draws_the_same_image_as_inline():
         inline.close()
         remote.close()
     assert not remote.proc.is_alive()
+
+
+def test_render_ahead_pool_gives_the_same_observations():
+    kw = {"seconds": 0.4, "cameras": ["top", "right_wrist"], "width": 32, "height": 32}
+    inline, _ = run_virtual(seed=2, **kw)
+    pooled, robot = run_virtual(seed=2, render_processes=2, **kw)
+    assert len(inline) == len(pooled)
+    for a, b in zip(inline, pooled, strict=True):
+        assert a.sensor_stamps == b.sensor_stamps
+        for cam in ("top", "right_wrist"):
+            np.testing.assert_array_equal(a.images[cam], b.images[cam])
+    assert robot.cams._pool == []  # stop() shut the pool down

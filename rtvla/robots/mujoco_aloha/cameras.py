@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import os
+import queue
 import threading
 from dataclasses import dataclass, field
 
@@ -106,6 +107,9 @@ class CameraRig:
         self.render_late = 0  # observations that found their newest frame not yet rendered
         self.frames_skipped = 0  # frames the render thread skipped for a newer one
         self.error: BaseException | None = None  # why the render thread stopped, if it did
+        self.pool_size = 0  # virtual clock: render ahead in this many subprocesses
+        self._pool_queue: queue.Queue | None = None
+        self._pool: list[tuple[threading.Thread, ProcessRenderer]] = []
 
     @property
     def enabled(self) -> bool:
@@ -137,6 +141,8 @@ class CameraRig:
             self._next_step = self.frame_step(self._next_index)
 
     def _acquire(self, k: int, t_acq: float, qpos: np.ndarray) -> None:
+        if self.pool_size and self._pool_queue is None and self.scene is not None:
+            self._start_pool()
         for name in self.names:
             stamp = t_acq + self.offset.sample(self.rng)
             received = max(stamp + self.readout.sample(self.rng), self._last_received[name])
@@ -144,6 +150,8 @@ class CameraRig:
             frame = Frame(k, t_acq, stamp, received, qpos.copy())
             with self._frames_lock:
                 self.frames[name].append(frame)
+            if self._pool_queue is not None:
+                self._pool_queue.put((name, frame))
         if self._thread is not None:
             self._work.set()
 
@@ -160,7 +168,12 @@ class CameraRig:
                 if self._thread is not None:  # real time: never wait for the render thread
                     self.render_late += 1
                     continue
-                self._render_inline(name, frame)
+                if self._pool_queue is not None:  # virtual time: wait, the result is the same
+                    frame.ready.wait(60.0)
+                    if self.error is not None or frame.image is None:
+                        raise RuntimeError(f"camera rendering failed: {self.error!r}")
+                else:
+                    self._render_inline(name, frame)
             return frame
         return None
 
@@ -169,6 +182,50 @@ class CameraRig:
             self.renderer = FrameRenderer(self.model, self.width, self.height)
         frame.image = self.renderer.render(frame.qpos, name)
         frame.ready.set()
+
+    # --- virtual time: render ahead in subprocesses ----------------------------------------
+
+    def _start_pool(self) -> None:
+        """Every acquired frame goes to a pool of render subprocesses as soon as it exists,
+        so rendering overlaps the physics and the policy. An image is a pure function of the
+        recorded joint configuration, so results do not depend on timing; `latest()` waits
+        for a frame that is not done yet."""
+        assert self.scene is not None
+        renderers = [
+            ProcessRenderer(self.scene, self.width, self.height, nice=0, wait=False)
+            for _ in range(self.pool_size)
+        ]
+        for r in renderers:
+            r.wait_ready()
+        self._pool_queue = queue.Queue()
+
+        def work(renderer: ProcessRenderer, jobs: queue.Queue) -> None:
+            while True:
+                item = jobs.get()
+                if item is None:
+                    return
+                name, frame = item
+                try:
+                    frame.image = renderer.render(frame.qpos, name)
+                except BaseException as exc:
+                    self.error = exc
+                finally:
+                    frame.ready.set()
+
+        for r in renderers:
+            t = threading.Thread(target=work, args=(r, self._pool_queue), daemon=True)
+            t.start()
+            self._pool.append((t, r))
+
+    def _stop_pool(self) -> None:
+        if self._pool_queue is not None:
+            for _ in self._pool:
+                self._pool_queue.put(None)
+            for t, r in self._pool:
+                t.join(timeout=5)
+                r.close()
+        self._pool = []
+        self._pool_queue = None
 
     # --- real time: a render thread ------------------------------------------------------
 
@@ -236,6 +293,7 @@ class CameraRig:
             self._work.set()
             self._thread.join(timeout=5)
         self._thread = None
+        self._stop_pool()
         if self.renderer is not None:
             self.renderer.close()
             self.renderer = None

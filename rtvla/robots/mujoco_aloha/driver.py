@@ -60,6 +60,9 @@ class MujocoAlohaParams(BaseModel):
     render_worker: Literal["process", "thread"] = Field(
         "process", description="real clock: render in a low-priority subprocess or a thread"
     )
+    render_processes: int = Field(
+        0, ge=0, le=64, description="virtual clock: render ahead in N subprocesses (0: inline)"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> MujocoAlohaParams:
@@ -120,6 +123,8 @@ class MujocoAlohaRobot(Robot):
                 core.dt,
                 SceneKey(self.task.name, condition, p.offscreen_samples),
             )
+            if not self._threaded:
+                cams.pool_size = p.render_processes
             core.on_step = lambda step, t, core=core, cams=cams: cams.on_step(
                 step, t, core.data.qpos
             )

@@ -56,7 +56,9 @@ def _serve(conn, key: SceneKey, width: int, height: int, nice: int) -> None:
 class ProcessRenderer:
     """Same `render(qpos, camera)` / `close()` as FrameRenderer, done by a child process."""
 
-    def __init__(self, key: SceneKey, width: int, height: int, nice: int = 5) -> None:
+    def __init__(
+        self, key: SceneKey, width: int, height: int, nice: int = 5, wait: bool = True
+    ) -> None:
         ctx = mp.get_context("spawn")  # no fork: the parent has threads and GL state
         self.conn, child = ctx.Pipe()
         self.shape = (height, width, 3)
@@ -66,10 +68,16 @@ class ProcessRenderer:
         self.proc.daemon = True
         self.proc.start()
         child.close()
+        if wait:
+            self.wait_ready()
+
+    def wait_ready(self) -> None:
+        """Block until the child has built its scene (start several, then wait for all)."""
         try:
             status = self.conn.recv()
         except EOFError:
-            status = f"render worker exited with code {self.proc.exitcode}"
+            self.proc.join(timeout=5)
+            status = f"render worker died while starting (exit code {self.proc.exitcode})"
         if status != "ready":
             self.close()
             raise RuntimeError(status)
