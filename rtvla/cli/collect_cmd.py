@@ -6,7 +6,9 @@ time at `rates.publish_hz`, each recording per tick the observed state, the comm
 the images and the episode time, until the scripted motion ends or success plus `--tail`
 seconds, whichever is later. Failed demonstrations
 are dropped and counted; attempts continue until N are kept (at most 2N attempts). Episode i
-of the dataset uses condition i mod n, so conditions stay balanced.
+of the dataset uses condition i mod n, so conditions stay balanced. With `privileged: true`
+the object poses the robot reports each tick (position + quaternion per object, flattened) are
+recorded too, as LeRobot's `observation.environment_state`.
 
 `--dry-run` writes nothing: it runs N seeds per condition state-only and prints the expert's
 success rate per task and condition (with 95% Wilson intervals and completion times).
@@ -124,6 +126,32 @@ def dry_run(params, jitter: bool, hz: int, n: int, seed0: int, progress: bool) -
     return 0
 
 
+ENV_STATE = "observation.environment_state"
+
+
+class PoseRecorder:
+    """Wraps a controller to keep the privileged object poses of every observation it sees
+    (one call per recorded tick, so they line up with the recorded states)."""
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+        self.poses: list[np.ndarray] = []
+
+    def start_episode(self) -> None:
+        self.poses = []
+        self.controller.start_episode()
+
+    @property
+    def duration(self) -> float:
+        return self.controller.duration
+
+    def __call__(self, t: float, obs) -> np.ndarray:
+        if "object_poses" not in obs.extras:
+            raise ValueError("recording object poses needs robot.params.privileged: true")
+        self.poses.append(np.asarray(obs.extras["object_poses"], dtype=np.float64).reshape(-1))
+        return self.controller(t, obs)
+
+
 def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) -> int:
     from tqdm import tqdm
 
@@ -132,13 +160,17 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
     from rtvla.interfaces.robot import RobotContext
     from rtvla.robots.mujoco_aloha import MujocoAlohaRobot
     from rtvla.robots.mujoco_aloha.rollout import ExpertController, record_episode
+    from rtvla.robots.mujoco_aloha.tasks import get_task
 
+    features = {"observation.state": (14,), "action": (14,)}
+    if params.privileged:
+        features[ENV_STATE] = (7 * len(get_task(params.task).objects),)
     try:
         writer = LeRobotWriter(
             args.out,
             fps=hz,
             robot_type="aloha",
-            features={"observation.state": (14,), "action": (14,)},
+            features=features,
             cameras=list(params.cameras),
             image_shape=(params.height, params.width, 3) if params.cameras else None,
             overwrite=args.overwrite,
@@ -148,6 +180,8 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
     clock = VirtualClock()
     robot = MujocoAlohaRobot(params, RobotContext(clock, seed0))
     expert = ExpertController(robot, jitter=jitter)
+    if params.privileged:
+        expert = PoseRecorder(expert)
     kept, failed, attempt = 0, 0, 0
     bar = tqdm(total=args.episodes, desc="collect", unit="demo", disable=args.no_progress)
     try:
@@ -170,6 +204,8 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
                 "action": ep.actions.astype(np.float32),
                 "timestamp": ep.timestamps.astype(np.float32),
             }
+            if params.privileged:
+                frames[ENV_STATE] = np.stack(expert.poses).astype(np.float32)
             for name, images in ep.images.items():
                 frames[f"observation.images.{name}"] = images
             writer.add_episode(

@@ -5,6 +5,10 @@ images, encode the prefix ONCE, then let the configured sampler integrate from s
 calling `velocity(x, t, s)` once per NFE; strategy hooks (plan.extra["sampler_hooks"], see
 `rtvla.flow.context`) get the prefix Y converted to normalized space. Actions come back
 denormalized, in robot units.
+
+The model's state input is the checkpoint's `dataset.state_features` concatenated: the robot
+state (`observation.state`, or the plan's future state) and, for a policy trained on
+privileged object poses, `observation.environment_state` from `Observation.extras`.
 """
 
 from __future__ import annotations
@@ -33,6 +37,11 @@ from rtvla.training.checkpoint import load_checkpoint
 log = structlog.get_logger("rtvla.policies.flow")
 
 HOOKS_GROUP = "sampler_hooks"
+
+STATE_FEATURE = "observation.state"
+# Dataset features a state input may include besides the robot state, and the
+# `Observation.extras` key each one is read from at run time (as `rtvla collect` records them).
+EXTRAS_OF_FEATURE = {"observation.environment_state": "object_poses"}
 
 
 class FlowParams(BaseModel):
@@ -82,7 +91,17 @@ class FlowPolicy(PolicyBackend):
         problems = []
         if c.action_dim != spec.action_dim:
             problems.append(f"action_dim {c.action_dim} != robot's {spec.action_dim}")
-        if c.state_dim != spec.state_dim:
+        dataset = ckpt.train_config.get("dataset") or {}
+        self.state_features = list(dataset.get("state_features") or [STATE_FEATURE])
+        unknown = [
+            f for f in self.state_features if f != STATE_FEATURE and f not in EXTRAS_OF_FEATURE
+        ]
+        if unknown:
+            problems.append(
+                f"state features {unknown} cannot be built at run time "
+                f"(known: {[STATE_FEATURE, *EXTRAS_OF_FEATURE]})"
+            )
+        if self.state_features == [STATE_FEATURE] and c.state_dim != spec.state_dim:
             problems.append(f"state_dim {c.state_dim} != robot's {spec.state_dim}")
         missing_cams = [cam for cam in c.cameras if cam not in spec.cameras]
         if missing_cams:
@@ -129,6 +148,23 @@ class FlowPolicy(PolicyBackend):
             images=tensors,
         )
 
+    def model_state(self, state: np.ndarray, extras: dict) -> np.ndarray:
+        """The model's state input: the checkpoint's state features, concatenated."""
+        parts = []
+        for feature in self.state_features:
+            if feature == STATE_FEATURE:
+                parts.append(np.asarray(state, dtype=np.float32).reshape(-1))
+                continue
+            key = EXTRAS_OF_FEATURE[feature]
+            if key not in extras:
+                raise ValueError(
+                    f"the checkpoint's state input includes {feature}, read from the robot's "
+                    f"extras[{key!r}], which this observation lacks (has {sorted(extras)}); "
+                    f"a mujoco_aloha robot needs privileged: true"
+                )
+            parts.append(np.asarray(extras[key], dtype=np.float32).reshape(-1))
+        return np.concatenate(parts)
+
     def prefix_actions(self, plan: RequestPlan) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """Y (robot units, (H, D)) -> (1, H, D) normalized, and its validity mask (H,)."""
         if plan.prefix is None:
@@ -174,6 +210,7 @@ class FlowPolicy(PolicyBackend):
         state = (
             request.plan.future_state if request.plan.future_state is not None else request.state
         )
+        state = self.model_state(state, request.extras)
         return self.model.encode(self.prefix_inputs(state, request.images, request.prompt))
 
     @torch.no_grad()

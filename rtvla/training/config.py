@@ -30,11 +30,21 @@ class DatasetConfig(Strict):
     root: str | None = Field(None, description="LeRobot dataset directory (kind: lerobot)")
     generated: GeneratedDataConfig = Field(default_factory=GeneratedDataConfig)
     val_episodes: int = Field(2, ge=1, description="the last episodes, held out for validation")
+    state_features: list[str] = Field(
+        default_factory=lambda: ["observation.state"],
+        min_length=1,
+        description="per-frame features concatenated, in order, into the model's state input "
+        "(model.state_dim is their total size), e.g. observation.state plus "
+        "observation.environment_state (privileged object poses); the flow backend builds "
+        "the same vector at run time",
+    )
 
     @model_validator(mode="after")
     def _root(self) -> DatasetConfig:
         if self.kind == "lerobot" and not self.root:
             raise ValueError("dataset.root is required when dataset.kind is 'lerobot'")
+        if len(set(self.state_features)) != len(self.state_features):
+            raise ValueError(f"dataset.state_features has duplicates: {self.state_features}")
         return self
 
 

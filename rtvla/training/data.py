@@ -7,6 +7,8 @@ holds generated or hand-made episodes the same way.
 
 `WindowSampler` turns frames into (state, images, prompt, action chunk of H) examples; a chunk
 that runs past its episode's end is padded with the last action and masked out of the loss.
+The model's state input is `state_features` concatenated (by default observation.state
+alone; e.g. plus observation.environment_state for a policy that sees object poses).
 """
 
 from __future__ import annotations
@@ -89,16 +91,38 @@ class InMemoryEpisodes:
         return self._episodes[i]
 
 
-class LeRobotSource:
-    """A LeRobot dataset (v3.0 or v2.1, through `rtvla.datasets`) that loads only the state,
-    the actions and the cameras the model uses (no video decoding for state-only models)."""
+def state_stats(
+    stats: Mapping[str, Mapping[str, np.ndarray]], features: Sequence[str]
+) -> dict[str, Mapping[str, np.ndarray]]:
+    """Stats with `observation.state` replaced by the concatenated mean/std of `features`
+    (what `Normalizer.from_stats` takes for a model whose state input is that vector)."""
+    missing = [k for k in features if k not in stats or "mean" not in stats[k]]
+    if missing:
+        raise ValueError(f"dataset stats lack state features {missing} (have {sorted(stats)})")
+    out = dict(stats)
+    out[STATE] = {
+        key: np.concatenate(
+            [np.asarray(stats[k][key], dtype=np.float64).reshape(-1) for k in features]
+        )
+        for key in ("mean", "std")
+    }
+    return out
 
-    def __init__(self, root: str, cameras: Sequence[str] = ()) -> None:
+
+class LeRobotSource:
+    """A LeRobot dataset (v3.0 or v2.1, through `rtvla.datasets`) that loads only the state
+    features, the actions and the cameras the model uses (no video decoding for state-only
+    models)."""
+
+    def __init__(
+        self, root: str, cameras: Sequence[str] = (), state_features: Sequence[str] = (STATE,)
+    ) -> None:
         from rtvla.datasets import LeRobotDataset
 
         self.dataset = LeRobotDataset(root)
         features = self.dataset.features
-        self.keys = [STATE, ACTION, *(IMAGE_PREFIX + c for c in cameras)]
+        self.keys = list(dict.fromkeys([*state_features, STATE, ACTION]))
+        self.keys += [IMAGE_PREFIX + c for c in cameras]
         missing = [k for k in self.keys if k not in features]
         if missing:
             raise ValueError(f"dataset {root} lacks {missing} (has {sorted(features)})")
@@ -119,9 +143,11 @@ class LeRobotSource:
         return self.dataset.episode(i, keys=self.keys)
 
 
-def open_dataset(root: str, cameras: Sequence[str] = ()) -> EpisodeSource:
+def open_dataset(
+    root: str, cameras: Sequence[str] = (), state_features: Sequence[str] = (STATE,)
+) -> EpisodeSource:
     """A LeRobot dataset directory (v3.0 or v2.1) through `rtvla.datasets`."""
-    return LeRobotSource(root, cameras)
+    return LeRobotSource(root, cameras, state_features)
 
 
 @dataclass
@@ -151,10 +177,12 @@ class WindowSampler:
         episodes: Sequence[int],
         config: FlowModelConfig,
         normalizer: Normalizer,
+        state_features: Sequence[str] = (STATE,),
     ) -> None:
         if not episodes:
             raise ValueError("WindowSampler needs at least one episode")
         self.config = config
+        self.state_features = list(state_features)
         self.normalizer = normalizer
         self.tokenizer = ByteTokenizer(config.prompt_tokens)
         states, actions, images, prompt_ids, prompt_masks = (
@@ -168,7 +196,16 @@ class WindowSampler:
         offset = 0
         for i in episodes:
             ep = source.episode(i)
-            state = np.asarray(ep[STATE], dtype=np.float32)
+            absent = [k for k in self.state_features if k not in ep]
+            if absent:
+                raise ValueError(f"episode {i} lacks state features {absent} (has {sorted(ep)})")
+            state = np.concatenate(
+                [
+                    np.asarray(ep[k], dtype=np.float32).reshape(len(ep[k]), -1)
+                    for k in self.state_features
+                ],
+                axis=1,
+            )
             action = np.asarray(ep[ACTION], dtype=np.float32)
             n = len(action)
             if n == 0:

@@ -27,7 +27,13 @@ from rtvla.training.checkpoint import (
     save_checkpoint,
 )
 from rtvla.training.config import TrainConfig
-from rtvla.training.data import EpisodeSource, WindowSampler, open_dataset, split_episodes
+from rtvla.training.data import (
+    EpisodeSource,
+    WindowSampler,
+    open_dataset,
+    split_episodes,
+    state_stats,
+)
 from rtvla.training.evaluate import sampled_action_mse, validation_loss
 from rtvla.training.schedule import learning_rate
 from rtvla.training.synthetic import generate_episodes
@@ -57,7 +63,7 @@ def build_source(config: TrainConfig) -> EpisodeSource:
             image_size=g.image_size,
             seed=g.seed,
         )
-    return open_dataset(str(d.root), config.model.cameras)
+    return open_dataset(str(d.root), config.model.cameras, d.state_features)
 
 
 def build_objective(config: TrainConfig) -> Objective:
@@ -84,9 +90,10 @@ class Trainer:
             ref.name: build_sampler(ref.name, ref.params) for ref in c.validation.samplers
         }
         train_eps, val_eps = split_episodes(self.source.num_episodes, c.dataset.val_episodes)
-        self.normalizer = Normalizer.from_stats(self.source.stats)
-        self.train_data = WindowSampler(self.source, train_eps, c.model, self.normalizer)
-        val_data = WindowSampler(self.source, val_eps, c.model, self.normalizer)
+        features = c.dataset.state_features
+        self.normalizer = Normalizer.from_stats(state_stats(self.source.stats, features))
+        self.train_data = WindowSampler(self.source, train_eps, c.model, self.normalizer, features)
+        val_data = WindowSampler(self.source, val_eps, c.model, self.normalizer, features)
         self.val_batches = [
             b.to(self.device)
             for b in val_data.fixed_batches(c.validation.windows, c.validation.batch_size)
