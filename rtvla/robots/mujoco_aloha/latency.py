@@ -12,7 +12,13 @@ class LatencyChain(BaseModel):
 
     camera_offset: camera timestamp minus true acquisition time; camera_readout: host receipt
     minus camera timestamp; proprio: how old the joint state the host sees is; command: from
-    publication of a command until the sim's actuators follow it.
+    publication of a command until the sim's actuators take it as their setpoint.
+
+    `command` is a pure transport delay. gym-aloha's position servos then track the setpoint
+    with their own dynamics, measured here for a 1 Hz sinusoid (net of the 50 Hz hold):
+    waist ~60 ms, shoulder ~35 ms, elbow ~20 ms, wrist angle ~30 ms, wrist rotate ~0 ms of
+    phase lag. The report's 15.3 ms was measured on the real arm, servo included, so the
+    simulated arm responds later than the real one by about that servo lag.
     """
 
     model_config = ConfigDict(extra="forbid")
