@@ -64,9 +64,19 @@ def test_dry_run_prints_success_per_condition(capsys):
 
 
 def test_collect_refuses_a_robot_without_tasks(tmp_path, capsys):
-    rc = cli_main(["collect", "configs/demo.yaml", "--episodes", "1", "--out", str(tmp_path)])
+    config = tmp_path / "kinematic.yaml"
+    config.write_text(
+        "robot: {name: kinematic}\npolicy: {name: expert}\nstrategy: {name: naive_async}\n"
+    )
+    rc = cli_main(["collect", str(config), "--episodes", "1", "--out", str(tmp_path / "d")])
     assert rc == 2
     assert "collect needs robot mujoco_aloha" in capsys.readouterr().err
+    config.write_text(
+        "robot: {name: mujoco_aloha}\npolicy: {name: scripted}\nstrategy: {name: naive_async}\n"
+    )
+    rc = cli_main(["collect", str(config), "--episodes", "1", "--out", str(tmp_path / "d")])
+    assert rc == 2
+    assert "set policy.name to 'expert'" in capsys.readouterr().err
 
 
 @pytest.mark.slow
