@@ -212,6 +212,8 @@ def test_bad_params_are_clear_errors():
         validate_params(MujocoAlohaRobot, {"task": "folding"}, "robot.params")
     with pytest.raises(ValueError, match="no camera 'front'"):
         make(VirtualClock(), cameras=["front"])
+    with pytest.raises(ValueError, match="nondeterministic"):
+        make(VirtualClock(), physics="thread")
     assert set(TASKS) == {"transfer_cube", "insertion"}
 
 

@@ -97,6 +97,11 @@ class MujocoAlohaRobot(Robot):
         self._threaded = params.physics == "thread" or (
             params.physics == "auto" and ctx.clock.kind == "real"
         )
+        if self._threaded and ctx.clock.deterministic:
+            raise ValueError(
+                "robot.params.physics: 'thread' tracks wall time and would make a virtual-clock "
+                "run nondeterministic; use 'auto' or 'lazy' with the virtual clock"
+            )
         self.commands = 0
         self.clamped = 0
         self.episode = 0
