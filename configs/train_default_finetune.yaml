@@ -1,0 +1,42 @@
+# The shipped default checkpoint, phase 2: fine-tune phase 1 (configs/train_default.yaml,
+# plain flow matching) with the report's two-stage objective, fresh optimizer and schedule.
+# The commands and measured figures are in checkpoints/default/README.md.
+name: train_default_finetune
+seed: 0
+out_dir: runs/train_default_finetune
+init_from: runs/train_default/model.pt
+steps: 1000
+batch_size: 16
+torch_threads: 1  # 2 threads thrash when anything else runs on a 2-core machine
+dataset:
+  kind: lerobot
+  root: data/transfer_cube_default
+  val_episodes: 10
+  state_features: [observation.state, observation.environment_state]
+model:
+  action_dim: 14
+  state_dim: 21  # 14 joints + cube position (3) and quaternion (4)
+  horizon: 50
+  cameras: []
+  width: 128
+  heads: 4
+  prefix_layers: 2
+  expert_layers: 4
+objective:
+  name: two_stage
+  params: {tau: 0.3, clip: 20.0, shortcut_weight: 0.1, flow_branch_probability: 0.5}
+optimizer:
+  lr: 1.0e-4
+  end_lr: 1.0e-5
+  warmup_steps: 50
+  betas: [0.9, 0.95]
+  eps: 1.0e-8
+  weight_decay: 0.01
+  grad_clip: 1.0
+validation:
+  every: 500
+  windows: 256
+  samplers:
+    - {name: euler, params: {steps: 10}}
+    - {name: two_stage}
+checkpoint_every: 500
