@@ -1,6 +1,6 @@
-# The demo: the kinematic test robot driven by the scripted policy with naive async execution.
-# Runs out of the box: `rtvla run configs/demo.yaml` (virtual clock; add --clock real).
-name: demo
+# The kinematic demo: the kinematic test robot driven by the scripted policy with naive async
+# execution. Runs anywhere in a blink: `rtvla run configs/demo_kinematic.yaml` (virtual clock).
+name: demo_kinematic
 seed: 0
 duration_s: 10
 clock:
