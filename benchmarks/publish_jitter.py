@@ -6,7 +6,9 @@ Conditions, each in its own fresh process, interleaved round-robin in the same r
   process (the design of the report's client);
 - rtvla-thread / rtvla-process / rtvla-pinned: rtvla's agent (uvloop, timerfd publisher,
   trace on) with the flow policy computing in a worker thread, in a worker process, or in a
-  worker process pinned to the last CPU with one torch thread.
+  worker process pinned to the last CPU with one torch thread;
+- rtvla-rt: as rtvla-pinned, with the worker at nice 10 and the event loop thread under
+  SCHED_FIFO (`realtime.priority: 50`; needs root or CAP_SYS_NICE).
 
 Every condition publishes at the same rate for the same time and the torch conditions run the
 same model (the `flow` policy, 10 Euler NFE). The machine pauses processes at times, so the
@@ -30,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-process", "rtvla-pinned"]
+CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-process", "rtvla-pinned", "rtvla-rt"]
 
 
 # --- the model --------------------------------------------------------------------------
@@ -118,7 +120,9 @@ def worker_baseline(rate: float, seconds: float, checkpoint: Path) -> dict:
     return {"lateness": lateness, "missed": missed, "inferences": count[0]}
 
 
-def worker_rtvla(rate: float, seconds: float, checkpoint: Path, executor: dict) -> dict:
+def worker_rtvla(
+    rate: float, seconds: float, checkpoint: Path, executor: dict, realtime: dict
+) -> dict:
     from rtvla.config.loading import validate
     from rtvla.runtime.agent import Agent
 
@@ -134,6 +138,7 @@ def worker_rtvla(rate: float, seconds: float, checkpoint: Path, executor: dict) 
                 "strategy": {"name": "naive_async"},
                 "sampler": {"name": "euler", "params": {"steps": 10}},
                 "executor": executor,
+                "realtime": realtime,
                 "status": {"enabled": False},
                 "log": {"level": "warning"},
             }
@@ -155,12 +160,15 @@ def run_worker(condition: str, rate: float, seconds: float, checkpoint: Path) ->
         return worker_floor(rate, seconds, checkpoint)
     if condition == "baseline":
         return worker_baseline(rate, seconds, checkpoint)
-    executors = {
-        "rtvla-thread": {"kind": "thread"},
-        "rtvla-process": {"kind": "process"},
-        "rtvla-pinned": {"kind": "process", "torch_threads": 1, "cpus": [last_cpu]},
+    pinned = {"kind": "process", "torch_threads": 1, "cpus": [last_cpu]}
+    setups = {
+        "rtvla-thread": ({"kind": "thread"}, {}),
+        "rtvla-process": ({"kind": "process"}, {}),
+        "rtvla-pinned": (pinned, {}),
+        "rtvla-rt": ({**pinned, "nice": 10}, {"priority": 50}),
     }
-    return worker_rtvla(rate, seconds, checkpoint, executors[condition])
+    executor, realtime = setups[condition]
+    return worker_rtvla(rate, seconds, checkpoint, executor, realtime)
 
 
 # --- the driver -------------------------------------------------------------------------

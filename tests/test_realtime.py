@@ -75,3 +75,38 @@ def test_real_time_run_with_status_endpoint(tmp_path, executor):
     ticks = [a["tick"] for a in actions]
     assert ticks == sorted(set(ticks))
     assert summary["chunks_received"] > 5
+
+
+def test_realtime_priority_for_the_loop_only(tmp_path):
+    """SCHED_FIFO for the loop thread (root here), normal scheduling for the compute thread."""
+    import os
+
+    seen = {}
+    from rtvla.policies.scripted import ScriptedPolicy
+
+    original = ScriptedPolicy.infer
+
+    def spy(self, request):
+        seen["policy"] = os.sched_getscheduler(0)
+        return original(self, request)
+
+    ScriptedPolicy.infer = spy
+    try:
+        config = make_config(
+            duration_s=1.0,
+            clock={"kind": "real", "start_delay_s": 0.05},
+            executor={"kind": "thread"},
+            realtime={"priority": 10},
+        )
+        result = Agent(config, run_dir=tmp_path).run()
+    finally:
+        ScriptedPolicy.infer = original
+    if os.geteuid() != 0:
+        assert result.stop_reason == "error" and "CAP_SYS_NICE" in result.error
+        return
+    assert result.error is None
+    events = [e for e in trace(tmp_path)["events"] if e["event"] == "realtime"]
+    assert events and events[0]["priority"] == 10
+    assert seen["policy"] == os.SCHED_OTHER
+    assert result.summary["ticks_published"] >= 45
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # restored after the run

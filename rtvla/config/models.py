@@ -58,6 +58,20 @@ class ExecutorConfig(Strict):
     kind: Literal["thread", "process"] = "thread"
     torch_threads: int | None = Field(None, ge=1)
     cpus: list[int] | None = Field(None, description="pin the compute worker to these CPUs")
+    nice: int = Field(0, ge=0, le=19, description="niceness of the compute worker")
+
+
+class RealtimeConfig(Strict):
+    """Scheduling of the event loop under the real clock (Linux).
+
+    `priority` runs the loop's thread under SCHED_FIFO at that priority (needs root or
+    CAP_SYS_NICE; refused clearly otherwise), so compute and other processes cannot delay a
+    publication. Executor threads and processes are reset to normal scheduling. `cpus` pins
+    the loop's process.
+    """
+
+    priority: int | None = Field(None, ge=1, le=99)
+    cpus: list[int] | None = None
 
 
 class TraceConfig(Strict):
@@ -89,6 +103,7 @@ class RunConfig(Strict):
     sampler: PluginRef | None = None
     delay: DelayEstimateConfig = Field(default_factory=DelayEstimateConfig)
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
+    realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
     trace: TraceConfig = Field(default_factory=TraceConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     log: LogConfig = Field(default_factory=LogConfig)

@@ -32,6 +32,7 @@ from rtvla.runtime.factory import build_policy, build_robot, build_strategy
 from rtvla.runtime.inference import InferenceLoop
 from rtvla.runtime.latency import DelayEstimator, ModelLatency
 from rtvla.runtime.publisher import Publisher
+from rtvla.runtime.scheduling import current_scheduling, make_loop_realtime, restore_scheduling
 from rtvla.runtime.stats import EpisodeResult, RunStats
 from rtvla.runtime.ticks import TickGrid
 from rtvla.trace.writer import TraceWriter
@@ -140,7 +141,7 @@ class Agent:
                 sampler_params or {},
                 self.policy_spec,
             )
-            return ProcessRunner(recipe, c.executor.torch_threads, c.executor.cpus)
+            return ProcessRunner(recipe, c.executor.torch_threads, c.executor.cpus, c.executor.nice)
         return ThreadRunner(self.backend)
 
     # --- running -------------------------------------------------------------------------
@@ -166,6 +167,7 @@ class Agent:
                 loop.add_signal_handler(sig, self.request_stop, f"signal:{sig.name}")
                 installed.append(sig)
         status = None
+        saved_scheduling = None
         try:
             self.trace.write_config(self.resolved_config())
             self.trace.event("start", clock=self.clock.kind, config=self.config.name)
@@ -180,6 +182,12 @@ class Agent:
                 log.info("status server", url=self.status_url)
             await self.robot.start()
             await self.runner.start()
+            if self.clock.kind == "real":  # after start-up: threads made so far stay normal
+                rt = self.config.realtime
+                saved_scheduling = current_scheduling()
+                applied = make_loop_realtime(rt.priority, rt.cpus)
+                if applied:
+                    self.trace.event("realtime", **applied)
             await self._run_episodes()
         except Exception as exc:  # recorded, the robot stopped, the trace completed
             self.stats.errors += 1
@@ -188,6 +196,8 @@ class Agent:
             self.trace.event("error", source="agent", error=repr(exc))
             log.error("run failed", error=repr(exc))
         finally:
+            if saved_scheduling is not None:
+                restore_scheduling(saved_scheduling)
             with contextlib.suppress(Exception):
                 await self.robot.stop()
             self.runner.close()

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from rtvla.clock.base import Clock
 from rtvla.interfaces.policy import PolicyBackend, PolicySpec
 from rtvla.runtime.latency import ModelLatency
+from rtvla.runtime.scheduling import lower_priority, make_thread_normal
 from rtvla.runtime.types import PolicyReply, PolicyRequest
 
 
@@ -76,7 +77,9 @@ class ThreadRunner(Runner):
 
     def __init__(self, backend: PolicyBackend) -> None:
         self.backend = backend
-        self._pool: Executor = ThreadPoolExecutor(1, thread_name_prefix="rtvla-policy")
+        self._pool: Executor = ThreadPoolExecutor(
+            1, thread_name_prefix="rtvla-policy", initializer=make_thread_normal
+        )
 
     async def infer(self, request: PolicyRequest) -> RunnerResult:
         loop = asyncio.get_running_loop()
@@ -118,8 +121,12 @@ def default_worker_threads() -> int:
     return max(1, len(os.sched_getaffinity(0)) - 1)
 
 
-def _worker_init(recipe: BackendRecipe, torch_threads: int | None, cpus: list[int] | None):
+def _worker_init(
+    recipe: BackendRecipe, torch_threads: int | None, cpus: list[int] | None, nice: int
+):
     global _WORKER_BACKEND
+    make_thread_normal()
+    lower_priority(nice)
     if cpus:
         os.sched_setaffinity(0, cpus)
     _WORKER_BACKEND = recipe.build()
@@ -146,11 +153,18 @@ class ProcessRunner(Runner):
     name = "process"
 
     def __init__(
-        self, recipe: BackendRecipe, torch_threads: int | None, cpus: list[int] | None
+        self,
+        recipe: BackendRecipe,
+        torch_threads: int | None,
+        cpus: list[int] | None,
+        nice: int = 0,
     ) -> None:
         ctx = multiprocessing.get_context("spawn")
         self._pool = ProcessPoolExecutor(
-            1, mp_context=ctx, initializer=_worker_init, initargs=(recipe, torch_threads, cpus)
+            1,
+            mp_context=ctx,
+            initializer=_worker_init,
+            initargs=(recipe, torch_threads, cpus, nice),
         )
 
     async def start(self) -> None:
