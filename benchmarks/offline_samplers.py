@@ -9,7 +9,7 @@ targets name:
     two-stage / Euler-10 joint MAE   <= 1.05    (both models)
     two-stage / uniform-2 joint MAE  <= 0.80    (both models)
 
-    python benchmarks/offline_samplers.py                          # ~10 min on 2 CPU cores
+    python benchmarks/offline_samplers.py           # ~25 min on a shared 2-core CPU box
     python benchmarks/offline_samplers.py --episodes 40 --steps 6000 --device cuda
     python benchmarks/offline_samplers.py --dataset data/sim_transfer_cube --cameras top
 
@@ -193,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--windows", type=int, default=256, help="evaluated held-out frames")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--threads", type=int, default=1, help="torch threads (more thrash on a busy box)"
+    )
     p.add_argument("--out", default="runs/bench_offline_samplers")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
