@@ -11,7 +11,7 @@ targets name:
 
     python benchmarks/offline_samplers.py           # ~25 min on a shared 2-core CPU box
     python benchmarks/offline_samplers.py --episodes 40 --steps 6000 --device cuda
-    python benchmarks/offline_samplers.py --dataset data/sim_transfer_cube --cameras top
+    python benchmarks/offline_samplers.py --dataset data/transfer_cube --cameras top
 
 Everything lands in --out (dataset, checkpoints, offline.json and PNG per model); a second run
 with the same arguments reuses the dataset and finished checkpoints.
