@@ -5,11 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pydantic import ValidationError
-
-from rtvla.cli.common import fail
-from rtvla.config.loading import ConfigError, apply_overrides, load_raw
-from rtvla.interfaces.base import ParamsError, format_validation_error
+from rtvla.cli.common import ConfigError, add_config_args, fail, flag_overrides, load_model
+from rtvla.interfaces.base import ParamsError
 from rtvla.plugins.registry import PluginError
 
 
@@ -21,15 +18,7 @@ def add_parser(sub) -> None:
         "sampler, and the velocity-field analysis of Euler sampling; writes a JSON file and a "
         "PNG plot to out_dir.",
     )
-    p.add_argument("config", help="YAML offline config (see configs/offline_transfer_cube.yaml)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. --set windows=64 (repeatable)",
-    )
+    add_config_args(p, "offline config (see configs/offline_transfer_cube.yaml)", "windows=64")
     p.add_argument("--checkpoint", metavar="CKPT", help="override checkpoint")
     p.add_argument("--dataset", metavar="DIR", help="override dataset")
     p.add_argument("--out", type=Path, metavar="DIR", help="override out_dir")
@@ -38,19 +27,11 @@ def add_parser(sub) -> None:
     p.set_defaults(handler=handle)
 
 
+FLAGS = {"checkpoint": "checkpoint", "dataset": "dataset", "out": "out_dir", "windows": "windows"}
+
+
 def _overrides(args: argparse.Namespace) -> list[str]:
-    extra = list(args.overrides)
-    if args.checkpoint is not None:
-        extra.append(f"checkpoint={args.checkpoint}")
-    if args.dataset is not None:
-        extra.append(f"dataset={args.dataset}")
-    if args.out is not None:
-        extra.append(f"out_dir={args.out}")
-    if args.windows is not None:
-        extra.append(f"windows={args.windows}")
-    if args.no_progress:
-        extra.append("progress=false")
-    return extra
+    return flag_overrides(args, FLAGS) + (["progress=false"] if args.no_progress else [])
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -58,12 +39,9 @@ def handle(args: argparse.Namespace) -> int:
     from rtvla.training.checkpoint import CheckpointError
 
     try:
-        raw = apply_overrides(load_raw(args.config), _overrides(args))
-        config = OfflineConfig.model_validate(raw)
+        config = load_model(args, OfflineConfig, _overrides(args))
     except ConfigError as exc:
         return fail(str(exc))
-    except ValidationError as exc:
-        return fail(format_validation_error(exc, ""))
     from rtvla.evaluation.offline import OfflineEvaluator, format_table
 
     try:

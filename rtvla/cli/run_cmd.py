@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from rtvla import logs
-from rtvla.cli.common import ConfigError, add_config_args, fail, load
+from rtvla.cli.common import ConfigError, add_config_args, fail, flag_overrides, load
 from rtvla.interfaces.base import ParamsError
 from rtvla.plugins.registry import PluginError
 
@@ -24,21 +24,17 @@ def add_parser(sub) -> None:
     p.set_defaults(handler=handle)
 
 
+FLAGS = {
+    "clock": "clock.kind",
+    "duration": "duration_s",
+    "episodes": "episodes",
+    "log_format": "log.format",
+    "status_port": "status.port",
+}
+
+
 def _overrides(args: argparse.Namespace) -> list[str]:
-    extra = []
-    if args.clock:
-        extra.append(f"clock.kind={args.clock}")
-    if args.duration is not None:
-        extra.append(f"duration_s={args.duration}")
-    if args.episodes is not None:
-        extra.append(f"episodes={args.episodes}")
-    if args.log_format:
-        extra.append(f"log.format={args.log_format}")
-    if args.no_status:
-        extra.append("status.enabled=false")
-    if args.status_port is not None:
-        extra.append(f"status.port={args.status_port}")
-    return extra
+    return flag_overrides(args, FLAGS) + (["status.enabled=false"] if args.no_status else [])
 
 
 def format_summary(s: dict) -> str:

@@ -5,26 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pydantic import ValidationError
-
 from rtvla import logs
-from rtvla.cli.common import fail
-from rtvla.config.loading import ConfigError, apply_overrides, load_raw
-from rtvla.interfaces.base import ParamsError, format_validation_error
+from rtvla.cli.common import ConfigError, add_config_args, fail, flag_overrides, load_model
+from rtvla.interfaces.base import ParamsError
 from rtvla.plugins.registry import PluginError
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("train", help="train the flow policy")
-    p.add_argument("config", help="YAML training config (see configs/train_*.yaml)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. --set optimizer.lr=1e-4 (repeatable)",
-    )
+    add_config_args(p, "training config (see configs/train_*.yaml)", "optimizer.lr=1e-4")
     p.add_argument("--steps", type=int, help="override steps")
     p.add_argument("--out", type=Path, metavar="DIR", help="override out_dir")
     p.add_argument("--dataset", metavar="DIR", help="train on this LeRobot dataset")
@@ -38,11 +27,7 @@ def add_parser(sub) -> None:
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
-    extra = list(args.overrides)
-    if args.steps is not None:
-        extra.append(f"steps={args.steps}")
-    if args.out is not None:
-        extra.append(f"out_dir={args.out}")
+    extra = flag_overrides(args, {"steps": "steps", "out": "out_dir"})
     if args.dataset is not None:
         extra += ["dataset.kind=lerobot", f"dataset.root={args.dataset}"]
     if args.no_progress:
@@ -55,12 +40,9 @@ def handle(args: argparse.Namespace) -> int:
     from rtvla.training.config import TrainConfig
 
     try:
-        raw = apply_overrides(load_raw(args.config), _overrides(args))
-        config = TrainConfig.model_validate(raw)
+        config = load_model(args, TrainConfig, _overrides(args))
     except ConfigError as exc:
         return fail(str(exc))
-    except ValidationError as exc:
-        return fail(format_validation_error(exc, ""))
     logs.configure("console", "info")
     from rtvla.training.trainer import Trainer
 
