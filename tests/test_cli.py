@@ -59,7 +59,7 @@ def test_config_prints_resolved_config_with_overrides(tmp_path):
     resolved = yaml.safe_load(res.stdout)
     assert resolved["rates"]["publish_hz"] == 100
     assert resolved["strategy"]["params"] == {"horizon": 7}
-    assert resolved["robot"]["params"]["tau_s"] == 0.05  # plugin defaults filled in
+    assert resolved["robot"]["params"]["history_s"] == 1.0  # plugin defaults filled in
 
 
 def test_config_errors_name_the_key(tmp_path):
