@@ -8,6 +8,8 @@ the successful episodes. Conditions run in parallel worker processes (`--jobs`).
 
     python benchmarks/closed_loop_success.py                        # Euler-10, 50 per condition
     python benchmarks/closed_loop_success.py --samplers euler10 two_stage --episodes 50
+    python benchmarks/closed_loop_success.py --config configs/demo_cameras.yaml \
+        --checkpoint checkpoints/default/transfer_cube_cameras.pt
 """
 
 from __future__ import annotations
@@ -28,7 +30,13 @@ CONDITIONS = ["small_purple", "large_pink", "medium_red"]
 
 
 def run_condition(
-    config: str, checkpoint: str, sampler: str, condition: str, episodes: int, seed: int
+    config: str,
+    checkpoint: str,
+    sampler: str,
+    condition: str,
+    episodes: int,
+    seed: int,
+    overrides: list[str],
 ) -> dict:
     """One agent run in virtual time: `episodes` episodes of one condition."""
     import structlog
@@ -48,6 +56,7 @@ def run_condition(
             f"sampler.name={name}",
             "status.enabled=false",
             "trace.enabled=false",
+            *overrides,
         ],
     )
     raw["sampler"]["params"] = params
@@ -82,6 +91,14 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1000, help="seed of each condition's first episode")
     p.add_argument("--jobs", type=int, default=2, help="worker processes")
     p.add_argument("--json", type=Path, help="also write the rows here")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a value of the run config (repeatable)",
+    )
     args = p.parse_args()
     if not Path(args.checkpoint).is_file():
         p.error(f"checkpoint not found: {args.checkpoint}")
@@ -90,7 +107,16 @@ def main() -> None:
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [
-            pool.submit(run_condition, args.config, args.checkpoint, s, c, args.episodes, args.seed)
+            pool.submit(
+                run_condition,
+                args.config,
+                args.checkpoint,
+                s,
+                c,
+                args.episodes,
+                args.seed,
+                args.overrides,
+            )
             for s, c in jobs
         ]
         rows = [f.result() for f in futures]
