@@ -208,8 +208,8 @@ def spawn(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0, 500.0])
     ap.add_argument("--conditions", nargs="+", default=CONDITIONS, choices=CONDITIONS)
     ap.add_argument("--width", type=int, default=128)
@@ -238,44 +238,44 @@ def main() -> int:
             f"model: flow width {args.width} x {args.layers} expert layers, 10 NFE, "
             f"{np.median(times) * 1e3:.1f} ms per call alone; CPUs {os.cpu_count()}"
         )
-        pooled: dict[tuple[float, str], dict] = {}
+        runs: dict[tuple[float, str], list[dict]] = {}
         for rep in range(args.repeats):
             for rate in args.rates:
                 for cond in args.conditions:
                     r = spawn(cond, rate, args.seconds, ckpt)
-                    slot = pooled.setdefault(
-                        (rate, cond), {"lateness": [], "missed": 0, "inferences": 0}
-                    )
-                    slot["lateness"] += r["lateness"]
-                    slot["missed"] += r["missed"]
-                    slot["inferences"] += r["inferences"]
+                    s = stats(r["lateness"], r["missed"])
+                    s["infer_per_s"] = r["inferences"] / args.seconds
+                    runs.setdefault((rate, cond), []).append(s)
                     print(
-                        f"  rep {rep} {rate:>5.0f} Hz {cond:<14} p99 "
-                        f"{stats(r['lateness'], r['missed'])['p99_ms']:7.3f} ms",
+                        f"  rep {rep} {rate:>5.0f} Hz {cond:<14} p99 {s['p99_ms']:7.3f} ms "
+                        f"missed {s['missed']}",
                         flush=True,
                     )
 
+    # Each figure is the median over the repeats (the machine's pauses come in bursts).
     rows = []
     header = (
         f"{'rate':>6} {'condition':<14} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
-        f"{'missed':>7} {'infer/s':>8} {'p99/floor':>10} {'p99/base':>9}"
+        f"{'missed':>7} {'infer/s':>8} {'p99/floor':>10} {'p99/base':>9} "
+        f"{'miss/floor':>10} {'miss/base':>9}"
     )
-    print("\n" + header)
+    print(f"\nmedians over {args.repeats} repeats of {args.seconds:g} s\n" + header)
     print("-" * len(header))
     for rate in args.rates:
-        floor = stats(**_kw(pooled[(rate, "floor")])) if (rate, "floor") in pooled else None
-        base = stats(**_kw(pooled[(rate, "baseline")])) if (rate, "baseline") in pooled else None
+        med = {cond: _median_row(runs[(rate, cond)]) for cond in args.conditions}
+        floor, base = med.get("floor"), med.get("baseline")
         for cond in args.conditions:
-            slot = pooled[(rate, cond)]
-            s = stats(**_kw(slot))
-            s["infer_per_s"] = slot["inferences"] / (args.seconds * args.repeats)
-            s["p99_vs_floor"] = s["p99_ms"] / floor["p99_ms"] if floor else None
-            s["p99_vs_baseline"] = s["p99_ms"] / base["p99_ms"] if base else None
-            rows.append({"rate_hz": rate, "condition": cond, **s})
+            m = med[cond]
+            m["p99_vs_floor"] = _div(m["p99_ms"], floor and floor["p99_ms"])
+            m["p99_vs_baseline"] = _div(m["p99_ms"], base and base["p99_ms"])
+            m["missed_vs_floor"] = _div(m["missed"], floor and floor["missed"])
+            m["missed_vs_baseline"] = _div(m["missed"], base and base["missed"])
+            rows.append({"rate_hz": rate, "condition": cond, **m, "runs": runs[(rate, cond)]})
             print(
-                f"{rate:>6.0f} {cond:<14} {s['p50_ms']:8.3f} {s['p99_ms']:8.3f} "
-                f"{s['max_ms']:8.2f} {s['missed']:7d} {s['infer_per_s']:8.1f} "
-                f"{_ratio(s['p99_vs_floor']):>10} {_ratio(s['p99_vs_baseline']):>9}"
+                f"{rate:>6.0f} {cond:<14} {m['p50_ms']:8.3f} {m['p99_ms']:8.3f} "
+                f"{m['max_ms']:8.2f} {m['missed']:7.1f} {m['infer_per_s']:8.1f} "
+                f"{_ratio(m['p99_vs_floor']):>10} {_ratio(m['p99_vs_baseline']):>9} "
+                f"{_ratio(m['missed_vs_floor']):>10} {_ratio(m['missed_vs_baseline']):>9}"
             )
     print("\ntargets: rtvla p99 and missed <= 1.2x floor and <= 0.5x baseline")
     if args.json:
@@ -283,8 +283,17 @@ def main() -> int:
     return 0
 
 
-def _kw(slot: dict) -> dict:
-    return {"lateness": slot["lateness"], "missed": slot["missed"]}
+def _median_row(runs: list[dict]) -> dict:
+    keys = ("p50_ms", "p99_ms", "max_ms", "missed", "infer_per_s")
+    return {k: float(np.median([r[k] for r in runs])) for k in keys}
+
+
+def _div(a: float, b: float | None) -> float | None:
+    if b is None:
+        return None
+    if b == 0:
+        return 0.0 if a == 0 else float("inf")
+    return a / b
 
 
 def _ratio(v: float | None) -> str:
