@@ -40,7 +40,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 def format_summary(s: dict) -> str:
     def ms(d: dict, key: str) -> str:
         v = d.get(key)
-        return "-" if v is None else f"{v:.2f}"
+        return "-" if v is None else f"{round(v, 2) + 0.0:.2f}"  # no "-0.00"
 
     lines = [
         f"run {s['name']}: {s['clock']} clock, {s['clock_time_s']:.2f} s, "
