@@ -227,7 +227,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = make_checkpoint(Path(tmp) / "bench.pt", args.width, args.layers)
-        policy = build_flow_policy(ckpt)
+        policy = build_flow_policy(ckpt, torch_threads=1)
         policy.infer(a_request(0))
         times = []
         for i in range(10):
