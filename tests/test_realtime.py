@@ -1,6 +1,7 @@
 """A short real-time run: rate, lateness on every tick, status endpoint during the run."""
 
 import json
+import os
 import threading
 import time
 import urllib.request
@@ -24,6 +25,9 @@ def test_real_time_run_with_status_endpoint(tmp_path, executor):
         status={"enabled": True, "port": 0},
         executor={"kind": executor},
         policy={"params": {"compute_ms": 5.0}},
+        # A control loop on a shared machine runs under SCHED_FIFO where it may (root here);
+        # other processes then cannot starve it, only the VM's own pauses remain.
+        realtime={"priority": 20 if os.geteuid() == 0 else None},
     )
     agent = Agent(config, run_dir=tmp_path)
     result = {}
@@ -79,9 +83,8 @@ def test_real_time_run_with_status_endpoint(tmp_path, executor):
 
 def test_realtime_priority_for_the_loop_only(tmp_path):
     """SCHED_FIFO for the loop thread (root here), normal scheduling for the compute thread."""
-    import os
-
     seen = {}
+    before = os.sched_getscheduler(0)
     from rtvla.policies.scripted import ScriptedPolicy
 
     original = ScriptedPolicy.infer
@@ -109,4 +112,4 @@ def test_realtime_priority_for_the_loop_only(tmp_path):
     assert events and events[0]["priority"] == 10
     assert seen["policy"] == os.SCHED_OTHER
     assert result.summary["ticks_published"] >= 45
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # restored after the run
+    assert os.sched_getscheduler(0) == before  # restored after the run

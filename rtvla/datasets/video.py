@@ -18,6 +18,8 @@ import av
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from rtvla.runtime.scheduling import keep_scheduling
+
 # codec name in info.json (as ffprobe reports it) -> (encoder, default crf, default preset)
 _CODECS: dict[str, tuple[str, int, str]] = {
     "h264": ("libx264", 18, "veryfast"),
@@ -101,6 +103,10 @@ class VideoFileEncoder:
         """Append frames (each HxWx3 uint8); returns the episode's (from, to) timestamps."""
         if self._closed:
             raise RuntimeError(f"{self.path}: encoder already closed")
+        with keep_scheduling():
+            return self._encode_episode(frames)
+
+    def _encode_episode(self, frames: Sequence[np.ndarray] | np.ndarray) -> tuple[float, float]:
         start = self.frames_written
         for i, image in enumerate(frames):
             frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
@@ -124,7 +130,8 @@ class VideoFileEncoder:
             return
         self._closed = True
         try:
-            self._mux(self._stream.encode())
+            with keep_scheduling():
+                self._mux(self._stream.encode())
         finally:
             self._container.close()
 

@@ -7,7 +7,9 @@ spawns start normal), and executor threads drop back to SCHED_OTHER when they st
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 
 
 class SchedulingError(RuntimeError):
@@ -57,3 +59,18 @@ def make_thread_normal() -> None:
 def lower_priority(nice: int) -> None:
     if nice:
         os.nice(nice)
+
+
+@contextlib.contextmanager
+def keep_scheduling() -> Iterator[None]:
+    """Undo what a native library does to the calling thread's scheduling.
+
+    SVT-AV1 (PyAV's libsvtav1) switches the thread that opens an encoder to SCHED_FIFO; in a
+    process that also runs a control loop that is not the library's call to make.
+    """
+    saved = current_scheduling()
+    try:
+        yield
+    finally:
+        if current_scheduling() != saved:
+            restore_scheduling(saved)
