@@ -395,3 +395,15 @@ def test_several_actions_per_window_stop_at_the_episode_end(tiny_setup):
     raw["actions_per_window"] = 9
     with pytest.raises(ValueError, match="exceeds the chunk length 8"):
         OfflineEvaluator(OfflineConfig.model_validate(raw))
+
+
+def test_offline_requests_carry_the_recorded_object_poses():
+    """A state + object-pose checkpoint reads the poses the dataset recorded, as a robot's
+    extras, so offline evaluation sees what the policy saw online."""
+    from rtvla.evaluation.offline import recorded_extras
+
+    poses = np.arange(14, dtype=np.float32).reshape(2, 7)
+    data = {"observation.state": np.zeros((2, 14)), "observation.environment_state": poses}
+    extras = recorded_extras(data, 1)
+    np.testing.assert_array_equal(extras["object_poses"], poses[1])
+    assert recorded_extras({"observation.state": np.zeros((2, 14))}, 0) == {}

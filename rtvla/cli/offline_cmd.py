@@ -55,7 +55,10 @@ def handle(args: argparse.Namespace) -> int:
         FileNotFoundError,
     ) as exc:
         return fail(str(exc))
-    result = evaluator.run()
+    try:
+        result = evaluator.run()
+    except (ValueError, KeyError) as exc:  # e.g. the dataset lacks what the checkpoint reads
+        return fail(str(exc))
     print(format_table(result.report))
     print(f"json: {result.json_path}")
     if result.plot_path is not None:

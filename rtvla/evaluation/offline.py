@@ -31,7 +31,7 @@ from rtvla.evaluation.config import OfflineConfig
 from rtvla.evaluation.fk import AlohaFK
 from rtvla.evaluation.metrics import gripper_metrics, joint_metrics, tcp_metrics
 from rtvla.interfaces.policy import PolicySpec
-from rtvla.policies.flow import FlowParams, FlowPolicy
+from rtvla.policies.flow import EXTRAS_OF_FEATURE, FlowParams, FlowPolicy
 from rtvla.runtime.factory import build_sampler
 from rtvla.runtime.types import PolicyRequest, RequestPlan
 from rtvla.training.checkpoint import load_checkpoint
@@ -109,6 +109,15 @@ def noise_seed(seed: int, window: int) -> int:
     return (seed * 1_000_003 + window) % (2**63)
 
 
+def recorded_extras(data: dict, t: int) -> dict:
+    """The robot extras a policy may read (e.g. object poses), as the dataset recorded them."""
+    return {
+        key: np.asarray(data[feature][t])
+        for feature, key in EXTRAS_OF_FEATURE.items()
+        if feature in data
+    }
+
+
 class OfflineEvaluator:
     """Loads the checkpoint once per sampler and the held-out data once; `run` evaluates."""
 
@@ -120,7 +129,7 @@ class OfflineEvaluator:
         ckpt = load_checkpoint(c.checkpoint)
         self.model_config = mc = ckpt.model_config
         self.checkpoint_step = ckpt.step
-        self.source = open_dataset(c.dataset, mc.cameras)
+        self.source = open_dataset(c.dataset, mc.cameras, ckpt.state_features)
         dataset = self.source.dataset
         shapes = dataset.shapes
         action_dim = int(np.prod(shapes[ACTION]))
@@ -185,6 +194,7 @@ class OfflineEvaluator:
                     prompt=str(data.get("task", "")),
                     plan=RequestPlan(delay=0, horizon=self.model_config.horizon),
                     noise_seed=noise_seed(c.seed, w),
+                    extras=recorded_extras(data, t),
                 )
                 ref = actions[t : t + k]
                 refs.append(ref)

@@ -91,8 +91,7 @@ class FlowPolicy(PolicyBackend):
         problems = []
         if c.action_dim != spec.action_dim:
             problems.append(f"action_dim {c.action_dim} != robot's {spec.action_dim}")
-        dataset = ckpt.train_config.get("dataset") or {}
-        self.state_features = list(dataset.get("state_features") or [STATE_FEATURE])
+        self.state_features = ckpt.state_features
         unknown = [
             f for f in self.state_features if f != STATE_FEATURE and f not in EXTRAS_OF_FEATURE
         ]

@@ -61,6 +61,12 @@ class Checkpoint:
     generator_state: torch.Tensor | None = None
     metrics: dict[str, float] = field(default_factory=dict)
 
+    @property
+    def state_features(self) -> list[str]:
+        """The dataset features concatenated into the model's state input, in order."""
+        dataset = self.train_config.get("dataset") or {}
+        return list(dataset.get("state_features") or ["observation.state"])
+
     def build_model(self, device: str | torch.device = "cpu") -> FlowPolicyModel:
         model = FlowPolicyModel(self.model_config)
         result = model.load_state_dict(self.model_state, strict=False)
