@@ -17,6 +17,7 @@ from rtvla.interfaces.policy import PolicySpec
 from rtvla.model.normalize import Normalizer
 from rtvla.runtime.factory import build_policy
 from rtvla.runtime.types import PolicyRequest, RequestPlan
+from rtvla.trace.writer import TRACE_FILES
 from rtvla.training.config import TrainConfig
 from rtvla.training.data import InMemoryEpisodes, WindowSampler, state_stats
 from rtvla.training.trainer import Trainer
@@ -150,4 +151,21 @@ def test_demo_runs_one_episode_of_transfer_cube_with_the_shipped_policy(tmp_path
     assert "robot mujoco_aloha, policy flow" in out
     assert "stopped: episodes" in out
     assert "episodes 1, success 1/1" in out  # seed 0, small purple cube: the policy solves it
-    assert (tmp_path / "trace.jsonl").exists() or any(tmp_path.iterdir())
+    for name in TRACE_FILES.values():
+        assert (tmp_path / name).is_file()
+
+
+def test_camera_checkpoint_beside_the_default_sees_three_cameras_and_runs(tmp_path, capsys):
+    from rtvla.training.checkpoint import load_checkpoint
+
+    path = Path("checkpoints/default/transfer_cube_cameras.pt")
+    ckpt = load_checkpoint(path)
+    assert ckpt.model_config.cameras == ["top", "left_wrist", "right_wrist"]
+    assert ckpt.train_config["dataset"]["state_features"] == ["observation.state"]
+    assert load_raw("configs/demo_cameras.yaml")["policy"]["params"]["checkpoint"] == str(path)
+    args = ["run", "configs/demo_cameras.yaml", "--episodes", "1", "--no-status"]
+    rc = cli_main([*args, "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "robot mujoco_aloha, policy flow" in out and "errors 0" in out
+    assert "stopped: episodes" in out and "episodes 1, success" in out
