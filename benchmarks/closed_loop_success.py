@@ -75,6 +75,8 @@ def run_condition(
         "successes": int(s["successes"]),
         "episodes": int(s["episodes"]),
         "mean_time_s": sum(times) / len(times) if times else None,
+        # stage reward (0 no touch .. 4 success) each episode reached: where failures stop
+        "rewards": [e["reward"] for e in s["episode_results"]],
         "wall_s": time.perf_counter() - start,
     }
 
@@ -126,20 +128,31 @@ def main() -> None:
         f"closed-loop success, {args.checkpoint}, {args.config} (sync, no latency, virtual "
         f"clock), seeds {args.seed}..{args.seed + args.episodes - 1} per condition"
     )
-    print(f"  {'sampler':<10} {'condition':<14} {'success':>9} {'rate':>6}  {'95% CI':>14}  time")
+    print(
+        f"  {'sampler':<10} {'condition':<14} {'success':>9} {'rate':>6}  {'95% CI':>14}  "
+        f"{'time':>7}  failures by stage reached (0 1 2 3)"
+    )
     for sampler in args.samplers:
         mine = [r for r in rows if r["sampler"] == sampler]
-        total = {"condition": "all", "successes": 0, "episodes": 0, "mean_time_s": None}
+        total = {
+            "condition": "all",
+            "successes": 0,
+            "episodes": 0,
+            "mean_time_s": None,
+            "rewards": [],
+        }
         for r in mine:
             total["successes"] += r["successes"]
             total["episodes"] += r["episodes"]
+            total["rewards"] += r["rewards"]
         for r in [*mine, total]:
             ok, n = r["successes"], r["episodes"]
             lo, hi = wilson(ok, n)
             t = "-" if r["mean_time_s"] is None else f"{r['mean_time_s']:.2f} s"
+            stages = " ".join(str(sum(int(x) == k for x in r["rewards"])) for k in range(4))
             print(
                 f"  {sampler:<10} {r['condition']:<14} {ok:>4}/{n:<4} {ok / n:>6.1%}  "
-                f"[{lo:.3f}, {hi:.3f}]  {t}"
+                f"[{lo:.3f}, {hi:.3f}]  {t:>7}  {stages}"
             )
     print(f"  {sum(r['episodes'] for r in rows)} episodes in {wall:.0f} s wall, {args.jobs} jobs")
     if args.json:
