@@ -82,7 +82,7 @@ def run_condition(
 
 
 def main() -> None:
-    from rtvla.cli.collect_cmd import wilson
+    from rtvla.evaluation.success import wilson
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--config", default="configs/demo.yaml")

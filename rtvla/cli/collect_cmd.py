@@ -17,7 +17,6 @@ success rate per task and condition (with 95% Wilson intervals and completion ti
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from rtvla import logs
 from rtvla.cli.common import ConfigError, add_config_args, fail, load
+from rtvla.evaluation.success import wilson
 from rtvla.interfaces.base import ParamsError, validate_params
 
 
@@ -39,17 +39,6 @@ def add_parser(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=handle)
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a success rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def _setup(args: argparse.Namespace):
