@@ -147,7 +147,7 @@ def worker_rtvla(
         result = agent.run()
     s = agent.stats
     return {
-        "lateness": s.publish_lateness,
+        "lateness": list(s.publish_lateness),
         "missed": s.missed_ticks,
         "inferences": s.chunks_received,
         "stop": result.stop_reason,

@@ -12,6 +12,9 @@ from rtvla.runtime.agent import Agent
 from tests.helpers import make_config, trace
 
 
+DURATION = 6.0  # long enough that this VM's pauses (tens of ms, in bursts) stay under 5%
+
+
 def _get(url: str) -> tuple[int, str]:
     with urllib.request.urlopen(url, timeout=5) as resp:
         return resp.status, resp.read().decode()
@@ -20,7 +23,7 @@ def _get(url: str) -> tuple[int, str]:
 @pytest.mark.parametrize("executor", ["thread", "process"])
 def test_real_time_run_with_status_endpoint(tmp_path, executor):
     config = make_config(
-        duration_s=3.0,
+        duration_s=DURATION,
         clock={"kind": "real", "start_delay_s": 0.1},
         status={"enabled": True, "port": 0},
         executor={"kind": executor},
@@ -70,7 +73,7 @@ def test_real_time_run_with_status_endpoint(tmp_path, executor):
     assert not thread.is_alive()
     summary = result["r"].summary
     actions = trace(tmp_path)["actions"]
-    expected = 3.0 * 50
+    expected = DURATION * 50
     # Count within 5%: missed ticks (process pauses) are skipped, not replayed.
     assert abs(summary["ticks_published"] - expected) <= 0.05 * expected
     assert summary["ticks_published"] + summary["missed_ticks"] == expected

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import datetime as _dt
 import signal
 from dataclasses import dataclass
@@ -188,6 +189,10 @@ class Agent:
                 applied = make_loop_realtime(rt.priority, rt.cpus)
                 if applied:
                     self.trace.event("realtime", **applied)
+                # A full collection scans every live object (tens of ms with torch and
+                # mujoco loaded): collect once now and exempt what start-up built.
+                gc.collect()
+                gc.freeze()
             await self._run_episodes()
         except Exception as exc:  # recorded, the robot stopped, the trace completed
             self.stats.errors += 1

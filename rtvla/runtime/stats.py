@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
+WINDOW = 200_000
 
-def _percentiles(values: list[float], scale: float = 1000.0) -> dict[str, float | None]:
+
+def _percentiles(values: deque[float], scale: float = 1000.0) -> dict[str, float | None]:
     if not values:
         return {"p50": None, "p99": None, "max": None}
     arr = np.asarray(values) * scale
@@ -41,8 +44,10 @@ class RunStats:
     chunks_received: int = 0
     requests_sent: int = 0
     errors: int = 0
-    publish_lateness: list[float] = field(default_factory=list)
-    inference_latency: list[float] = field(default_factory=list)
+    # Percentiles cover the most recent samples, so memory and /status cost stay bounded on a
+    # robot that runs for hours (200,000 ticks: 400 s at 500 Hz, 67 min at 50 Hz).
+    publish_lateness: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
+    inference_latency: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
     buffer_depth: int = 0
     counters: dict[str, int] = field(default_factory=dict)
     episodes: list[EpisodeResult] = field(default_factory=list)
