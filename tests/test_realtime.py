@@ -11,7 +11,6 @@ import pytest
 from rtvla.runtime.agent import Agent
 from tests.helpers import make_config, trace
 
-
 DURATION = 6.0  # long enough that this VM's pauses (tens of ms, in bursts) stay under 5%
 
 

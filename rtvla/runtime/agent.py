@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import gc
 import datetime as _dt
+import gc
 import signal
 from dataclasses import dataclass
 from pathlib import Path
