@@ -68,7 +68,6 @@ class Agent:
         config: RunConfig,
         run_dir: Path | None = None,
         clock: Clock | None = None,
-        status_port_file: Path | None = None,
     ) -> None:
         self.config = config
         self.clock = clock or make_clock(config.clock.kind)
@@ -79,7 +78,6 @@ class Agent:
             self.run_dir = None
         self.trace = TraceWriter(self.run_dir, self.clock.now)
         self.rng = np.random.default_rng(config.seed)
-        self.status_port_file = status_port_file
         self.status_url: str | None = None
         self._stop: asyncio.Event | None = None  # created on the loop
         self._stop_reason = "completed"
@@ -177,8 +175,6 @@ class Agent:
 
                 status = StatusServer(self, self.config.status.host, self.config.status.port)
                 self.status_url = await status.start()
-                if self.status_port_file is not None:
-                    self.status_port_file.write_text(self.status_url)
                 self.trace.event("status_server", url=self.status_url)
                 log.info("status server", url=self.status_url)
             await self.robot.start()
@@ -266,7 +262,6 @@ class Agent:
             runner=self.runner,
             estimator=DelayEstimator(c.delay, c.rates.publish_hz),
             rate_hz=c.rates.inference_hz,
-            horizon=self.horizon,
             action_dim=self.robot.spec.action_dim,
             seed=seed,
             trace=self.trace,

@@ -33,7 +33,6 @@ class InferenceLoop:
         runner: Runner,
         estimator: DelayEstimator,
         rate_hz: float | None,
-        horizon: int,
         action_dim: int,
         seed: int,
         trace: TraceWriter,
@@ -48,7 +47,6 @@ class InferenceLoop:
         self.runner = runner
         self.estimator = estimator
         self.period = None if rate_hz is None else 1.0 / rate_hz
-        self.horizon = horizon
         self.action_dim = action_dim
         self.seed = seed
         self.trace = trace
