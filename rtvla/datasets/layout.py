@@ -3,9 +3,9 @@
 The constants follow LeRobot's published layouts so datasets written here load in LeRobot
 and datasets recorded with LeRobot load here:
 
-- v3.0 packs many episodes per file (`data/chunk-XXX/file-XXX.parquet`,
-  `videos/<key>/chunk-XXX/file-XXX.mp4`) and locates each episode through
-  `meta/episodes/chunk-XXX/file-XXX.parquet`.
+- v3.0 packs many episodes per file (`data/chunk-NNN/file-NNN.parquet`,
+  `videos/<key>/chunk-NNN/file-NNN.mp4`) and locates each episode through
+  `meta/episodes/chunk-NNN/file-NNN.parquet`.
 - v2.1 stores one parquet and one mp4 per episode and describes episodes in JSON lines.
 """
 

@@ -1,7 +1,7 @@
 """Record episodes into a LeRobotDataset v3.0 directory.
 
 Episodes stream to disk as they are added: per-frame values append to the current
-`data/chunk-XXX/file-XXX.parquet` (one row group per episode) and camera frames to one open
+`data/chunk-NNN/file-NNN.parquet` (one row group per episode) and camera frames to one open
 mp4 per camera, so only the episode being added is held in memory. Files roll over to the
 next index when they pass the configured size. `finalize()` writes stats, tasks, the
 episode index and, last and atomically, `meta/info.json`: a directory without info.json is
