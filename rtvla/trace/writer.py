@@ -1,7 +1,9 @@
 """Writes the run directory: resolved config, JSON-lines records, summary.
 
 Every line is written whole and flushed at once, so a run stopped by a signal leaves files
-whose every line parses.
+whose every line parses. Lines are encoded with orjson: the writer runs on the event loop beside
+the publisher, and `json` took 0.36 ms for one 50x14 chunk (orjson: a tenth of that), enough to
+make a 500 Hz tick late.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import orjson
 import yaml
 
 from rtvla.runtime.types import Chunk, Observation, PublishedAction
@@ -23,6 +26,16 @@ TRACE_FILES = {
     "actions": "actions.jsonl",
     "events": "events.jsonl",
 }
+
+
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS | orjson.OPT_APPEND_NEWLINE
+
+
+def _fallback(value: Any) -> Any:
+    """What orjson does not encode itself: non-contiguous or odd-dtype arrays, numpy scalars."""
+    if isinstance(value, np.ndarray | np.generic):
+        return _plain(value)
+    raise TypeError(f"cannot write {type(value).__name__} to the trace")
 
 
 def _plain(value: Any) -> Any:
@@ -44,12 +57,12 @@ class TraceWriter:
 
     def __init__(self, run_dir: Path | None, clock_now=None) -> None:
         self.run_dir = run_dir
-        self._files: dict[str, IO[str]] = {}
+        self._files: dict[str, IO[bytes]] = {}
         self._now = clock_now or (lambda: float("nan"))
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
             for kind, name in TRACE_FILES.items():
-                self._files[kind] = open(run_dir / name, "w", buffering=1)  # noqa: SIM115
+                self._files[kind] = open(run_dir / name, "wb")  # noqa: SIM115
 
     @property
     def enabled(self) -> bool:
@@ -59,7 +72,7 @@ class TraceWriter:
         f = self._files.get(kind)
         if f is None:
             return
-        f.write(json.dumps(_plain(record), separators=(",", ":")) + "\n")
+        f.write(orjson.dumps(record, default=_fallback, option=_ORJSON_OPTIONS))
         f.flush()
 
     def write_config(self, resolved: dict[str, Any]) -> None:
