@@ -4,10 +4,14 @@ Collects scripted-expert transfer-cube demonstrations in MuJoCo (or takes a LeRo
 trains two models on the same episodes with the same seed, steps and optimizer, one with the
 report's two-stage SnapFlow objective and one with plain flow matching, then runs
 `rtvla offline`'s evaluator on the held-out episodes for each and prints the ratios the
-targets name:
+targets name. The method under test is the two-stage sampler on the two-stage-trained model;
+each baseline sampler runs on both models:
 
-    two-stage / Euler-10 joint MAE   <= 1.05    (both models)
-    two-stage / uniform-2 joint MAE  <= 0.80    (both models)
+    two-stage / Euler-10 joint MAE   <= 1.05    (Euler-10 on either model)
+    two-stage / uniform-2 joint MAE  <= 0.80    (uniform-2 on either model)
+
+The flow-matching model's own two-stage row is printed too, for information: that model never
+learned the shortcut (s < t) the second stage asks for.
 
     python benchmarks/offline_samplers.py           # ~25 min on a shared 2-core CPU box
     python benchmarks/offline_samplers.py --episodes 40 --steps 6000 --device cuda
@@ -157,19 +161,22 @@ def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, objective: str
 
 
 def summary(reports: dict[str, dict], args: argparse.Namespace, frames: str) -> str:
+    """The target ratios: two-stage on the two-stage model over each baseline on each model."""
+    method = reports["two_stage"]["samplers"]["two_stage"]["joint_mae"]
     lines = [
         "",
         f"Offline joint MAE (12 arm joints, rad), held-out episodes; data: {frames}; "
         f"training: {args.steps} steps, batch {args.batch_size}, same seed and data per model",
-        f"{'model':<15}{'euler10':>10}{'uniform2':>10}{'two_stage':>11}"
+        f"method: two-stage 2 NFE on the two-stage model, joint MAE {method:.5f}",
+        f"{'baseline model':<16}{'euler10':>10}{'uniform2':>10}{'(its two_stage)':>16}"
         f"{'ts/e10':>9}{'<=1.05':>8}{'ts/u2':>8}{'<=0.80':>8}",
     ]
     for objective, rep in reports.items():
         s = rep["samplers"]
-        e10, u2, ts = (s[k]["joint_mae"] for k in ("euler10", "uniform2", "two_stage"))
-        r1, r2 = ts / e10, ts / u2
+        e10, u2, own = (s[k]["joint_mae"] for k in ("euler10", "uniform2", "two_stage"))
+        r1, r2 = method / e10, method / u2
         lines.append(
-            f"{objective:<15}{e10:>10.5f}{u2:>10.5f}{ts:>11.5f}{r1:>9.3f}"
+            f"{objective:<16}{e10:>10.5f}{u2:>10.5f}{own:>16.5f}{r1:>9.3f}"
             f"{'yes' if r1 <= TARGET_VS_EULER10 else 'NO':>8}{r2:>8.3f}"
             f"{'yes' if r2 <= TARGET_VS_UNIFORM2 else 'NO':>8}"
         )

@@ -10,12 +10,14 @@ Conditions, each in its own fresh process, interleaved round-robin in the same r
 - rtvla-rt: as rtvla-pinned, with the worker at nice 10 and the event loop thread under
   SCHED_FIFO (`realtime.priority: 50`; needs root or CAP_SYS_NICE).
 
-Every condition publishes at the same rate for the same time and the torch conditions run the
-same model (the `flow` policy, 10 Euler NFE). The machine pauses processes at times, so the
-targets are ratios within one run: rtvla's p99 lateness and missed ticks at most 1.2x the floor's
-and at most half the baseline's.
+Every condition publishes the same number of ticks at each rate (so p99 at 50 Hz is not two
+samples), and the torch conditions run the same model (the `flow` policy, 10 Euler NFE). The
+machine pauses processes at times, so the targets are ratios within one run: rtvla's p99
+lateness and missed ticks at most 1.2x the floor's and at most half the baseline's. Each run
+also reports the VM's steal time (from /proc/stat): the pauses no scheduling in the guest can
+remove, which grow when the guest's CPUs are busy.
 
-    python benchmarks/publish_jitter.py [--seconds 5] [--repeats 2] [--rates 50 200 500]
+    python benchmarks/publish_jitter.py [--ticks 1000] [--repeats 5] [--rates 50 200 500]
 """
 
 from __future__ import annotations
@@ -33,6 +35,16 @@ from pathlib import Path
 import numpy as np
 
 CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-process", "rtvla-pinned", "rtvla-rt"]
+DEFAULT_CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-rt"]
+
+
+def steal_seconds() -> float:
+    """The VM's cumulative steal time over all CPUs (/proc/stat), 0 where not reported."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 # --- the model --------------------------------------------------------------------------
@@ -186,6 +198,7 @@ def stats(lateness: list[float], missed: int) -> dict:
 
 
 def spawn(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict:
+    """Run one condition in a fresh process; adds the VM steal time seen while it ran."""
     cmd = [
         sys.executable,
         __file__,
@@ -198,20 +211,24 @@ def spawn(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict
         "--checkpoint",
         str(checkpoint),
     ]
+    steal_before = steal_seconds()
     out = subprocess.run(
         cmd, capture_output=True, text=True, check=False, timeout=seconds * 10 + 60
     )
     if out.returncode != 0:
         raise RuntimeError(f"{condition} at {rate} Hz failed:\n{out.stderr[-3000:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["steal_s"] = steal_seconds() - steal_before
+    return result
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--ticks", type=int, default=1000, help="ticks per run, at every rate")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0, 500.0])
-    ap.add_argument("--conditions", nargs="+", default=CONDITIONS, choices=CONDITIONS)
+    ap.add_argument("--conditions", nargs="+", default=DEFAULT_CONDITIONS, choices=CONDITIONS)
+    ap.add_argument("--seconds", type=float, help=argparse.SUPPRESS)  # worker: run length
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--layers", type=int, default=4)
     ap.add_argument("--json", type=Path, help="also write the results here")
@@ -241,14 +258,16 @@ def main() -> int:
         runs: dict[tuple[float, str], list[dict]] = {}
         for rep in range(args.repeats):
             for rate in args.rates:
+                seconds = args.ticks / rate
                 for cond in args.conditions:
-                    r = spawn(cond, rate, args.seconds, ckpt)
+                    r = spawn(cond, rate, seconds, ckpt)
                     s = stats(r["lateness"], r["missed"])
-                    s["infer_per_s"] = r["inferences"] / args.seconds
+                    s["infer_per_s"] = r["inferences"] / seconds
+                    s["steal_ms_per_s"] = r["steal_s"] * 1e3 / seconds
                     runs.setdefault((rate, cond), []).append(s)
                     print(
                         f"  rep {rep} {rate:>5.0f} Hz {cond:<14} p99 {s['p99_ms']:7.3f} ms "
-                        f"missed {s['missed']}",
+                        f"missed {s['missed']} steal {s['steal_ms_per_s']:.0f} ms/s",
                         flush=True,
                     )
 
@@ -257,9 +276,9 @@ def main() -> int:
     header = (
         f"{'rate':>6} {'condition':<14} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
         f"{'missed':>7} {'infer/s':>8} {'p99/floor':>10} {'p99/base':>9} "
-        f"{'miss/floor':>10} {'miss/base':>9}"
+        f"{'miss/floor':>10} {'miss/base':>9} {'steal ms/s':>10}"
     )
-    print(f"\nmedians over {args.repeats} repeats of {args.seconds:g} s\n" + header)
+    print(f"\nmedians over {args.repeats} repeats of {args.ticks} ticks\n" + header)
     print("-" * len(header))
     for rate in args.rates:
         med = {cond: _median_row(runs[(rate, cond)]) for cond in args.conditions}
@@ -275,7 +294,8 @@ def main() -> int:
                 f"{rate:>6.0f} {cond:<14} {m['p50_ms']:8.3f} {m['p99_ms']:8.3f} "
                 f"{m['max_ms']:8.2f} {m['missed']:7.1f} {m['infer_per_s']:8.1f} "
                 f"{_ratio(m['p99_vs_floor']):>10} {_ratio(m['p99_vs_baseline']):>9} "
-                f"{_ratio(m['missed_vs_floor']):>10} {_ratio(m['missed_vs_baseline']):>9}"
+                f"{_ratio(m['missed_vs_floor']):>10} {_ratio(m['missed_vs_baseline']):>9} "
+                f"{m['steal_ms_per_s']:10.1f}"
             )
     print("\ntargets: rtvla p99 and missed <= 1.2x floor and <= 0.5x baseline")
     if args.json:
@@ -284,7 +304,7 @@ def main() -> int:
 
 
 def _median_row(runs: list[dict]) -> dict:
-    keys = ("p50_ms", "p99_ms", "max_ms", "missed", "infer_per_s")
+    keys = ("p50_ms", "p99_ms", "max_ms", "missed", "infer_per_s", "steal_ms_per_s")
     return {k: float(np.median([r[k] for r in runs])) for k in keys}
 
 

@@ -86,7 +86,7 @@ def test_agent_runs_third_party_strategy_and_sampler(tmp_path):
     assert len(chunks) >= 3 / (8 * 0.02) * 0.8
 
 
-def test_strategy_needing_a_missing_backend_feature_is_refused():
+def test_strategy_needing_a_missing_backend_feature_is_refused(tmp_path):
     from rtvla.interfaces.strategy import Strategy
 
     class NeedsGuidance(Strategy):
@@ -104,14 +104,16 @@ def test_strategy_needing_a_missing_backend_feature_is_refused():
     agent_module.build_strategy = lambda name, params, ctx: NeedsGuidance(None, ctx)
     try:
         with pytest.raises(StartupError, match="prefix_guidance"):
-            Agent(make_config(), run_dir=None)
+            Agent(make_config(), run_dir=tmp_path / "run")
     finally:
         agent_module.build_strategy = original
+    assert not (tmp_path / "run").exists()  # refused at start-up: no empty trace left behind
 
 
-def test_episodes_need_a_robot_with_tasks():
+def test_episodes_need_a_robot_with_tasks(tmp_path):
     with pytest.raises(StartupError, match="episodes"):
-        Agent(make_config(episodes=2), run_dir=None)
+        Agent(make_config(episodes=2), run_dir=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def test_robot_failure_stops_the_run_cleanly(tmp_path, monkeypatch):

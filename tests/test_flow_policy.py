@@ -254,3 +254,22 @@ def test_hooks_can_take_vector_jacobian_products_through_the_model(ckpt):
     err_guided = np.abs(backend.infer(request(guided)).actions[:4] - y[:4]).mean()
     err_free = np.abs(backend.infer(request(free)).actions[:4] - y[:4]).mean()
     assert err_guided < 0.5 * err_free
+
+
+def test_thread_runner_leaves_a_cpu_to_the_loop_unless_told_otherwise(ckpt):
+    import os
+
+    import torch
+
+    before = torch.get_num_threads()
+    backend = build_policy("flow", {"checkpoint": str(ckpt)}, "euler", {"steps": 2}, spec())
+    try:
+        ThreadRunner(backend).close()
+        assert torch.get_num_threads() == max(1, len(os.sched_getaffinity(0)) - 1)
+        ThreadRunner(backend, torch_threads=3).close()
+        assert torch.get_num_threads() == 3
+        torch.set_num_threads(2)
+        ThreadRunner(backend, backend_chose=True).close()  # the backend's own setting stands
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

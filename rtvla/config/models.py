@@ -56,7 +56,9 @@ class ExecutorConfig(Strict):
     """Where local model compute runs under the real clock (virtual time runs it inline)."""
 
     kind: Literal["thread", "process"] = "thread"
-    torch_threads: int | None = Field(None, ge=1)
+    torch_threads: int | None = Field(
+        None, ge=1, description="torch intra-op threads (None: the backend's, else CPUs - 1)"
+    )
     cpus: list[int] | None = Field(None, description="pin the compute worker to these CPUs")
     nice: int = Field(0, ge=0, le=19, description="niceness of the compute worker")
 

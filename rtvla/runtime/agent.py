@@ -76,13 +76,14 @@ class Agent:
             self.run_dir: Path | None = run_dir or default_run_dir(config)
         else:
             self.run_dir = None
-        self.trace = TraceWriter(self.run_dir, self.clock.now)
         self.rng = np.random.default_rng(config.seed)
         self.status_url: str | None = None
         self._stop: asyncio.Event | None = None  # created on the loop
         self._stop_reason = "completed"
         self.error: str | None = None
         self._build()
+        # Opened only once everything is built: a run refused at start-up leaves no empty trace.
+        self.trace = TraceWriter(self.run_dir, self.clock.now)
 
     # --- construction --------------------------------------------------------------------
 
@@ -141,7 +142,8 @@ class Agent:
                 self.policy_spec,
             )
             return ProcessRunner(recipe, c.executor.torch_threads, c.executor.cpus, c.executor.nice)
-        return ThreadRunner(self.backend)
+        backend_chose = c.policy.params.get("torch_threads") is not None
+        return ThreadRunner(self.backend, c.executor.torch_threads, backend_chose)
 
     # --- running -------------------------------------------------------------------------
 

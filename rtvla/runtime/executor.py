@@ -75,8 +75,11 @@ def _timed_infer(backend: PolicyBackend, request: PolicyRequest, submitted: floa
 class ThreadRunner(Runner):
     name = "thread"
 
-    def __init__(self, backend: PolicyBackend) -> None:
+    def __init__(
+        self, backend: PolicyBackend, torch_threads: int | None = None, backend_chose: bool = False
+    ) -> None:
         self.backend = backend
+        set_torch_threads(torch_threads, backend_chose)
         self._pool: Executor = ThreadPoolExecutor(
             1, thread_name_prefix="rtvla-policy", initializer=make_thread_normal
         )
@@ -117,8 +120,18 @@ class BackendRecipe:
 
 def default_worker_threads() -> int:
     """Leave one CPU to the event loop: intra-op threads on every core starve the publisher,
-    and in a worker process they oversubscribe badly (measured: 10x slower calls on 2 cores)."""
+    and in a worker process they oversubscribe badly (measured: 10x slower calls on 2 cores;
+    in a worker thread, 10 calls/s instead of 24 beside a 200 Hz publisher)."""
     return max(1, len(os.sched_getaffinity(0)) - 1)
+
+
+def set_torch_threads(torch_threads: int | None, backend_chose: bool) -> None:
+    """Torch's intra-op thread count for local compute: the executor's setting if given, else
+    the backend's own choice, else one CPU fewer than this process may use."""
+    if "torch" in sys.modules and (torch_threads or not backend_chose):
+        import torch
+
+        torch.set_num_threads(torch_threads or default_worker_threads())
 
 
 def _worker_init(
@@ -130,11 +143,7 @@ def _worker_init(
     if cpus:
         os.sched_setaffinity(0, cpus)
     _WORKER_BACKEND = recipe.build()
-    backend_chose = recipe.policy_params.get("torch_threads") is not None
-    if "torch" in sys.modules and (torch_threads or not backend_chose):
-        import torch
-
-        torch.set_num_threads(torch_threads or default_worker_threads())
+    set_torch_threads(torch_threads, recipe.policy_params.get("torch_threads") is not None)
 
 
 def _worker_infer(request: PolicyRequest):
