@@ -24,6 +24,10 @@ velocity_field:          # r_k and theta_k of 10-NFE Euler (sec. 4.1), plotted t
   enabled: true
   steps: 10
   windows: 32
+spread:                  # several noise draws per frame: error = bias + sampling spread
+  enabled: true
+  draws: 8
+  windows: 64
 fk:                      # TCP errors by MuJoCo forward kinematics of the ALOHA arms
   scene: bimanual_viperx_transfer_cube.xml
 seed: 0

@@ -368,6 +368,52 @@ def test_offline_metrics_match_a_direct_computation(tiny_setup):
     assert "tcp_trans_mm_left" not in m and "velocity_field" not in result.report
 
 
+def test_sampling_spread_splits_the_error_into_bias_and_draw_variation(tiny_setup):
+    """Spread numbers equal a direct computation from the policy's draws on those frames."""
+    from dataclasses import replace
+
+    from rtvla.evaluation.offline import OfflineEvaluator
+    from rtvla.evaluation.spread import spread_seed
+
+    root, ckpt, _ = tiny_setup
+    path = offline_yaml(root, ckpt, windows=4, episodes=[2], fk=None, out_dir=str(root / "o3"))
+    with open(path) as f:
+        raw = yaml.safe_load(f)
+    raw["velocity_field"]["enabled"] = False
+    raw["spread"] = {"enabled": True, "draws": 3, "windows": 2}
+    ev = OfflineEvaluator(OfflineConfig.model_validate(raw))
+    captured = []
+    original = ev.add_spread
+
+    def recording_add_spread(request, ref, window):
+        captured.append((request, ref, window))
+        original(request, ref, window)
+
+    ev.add_spread = recording_add_spread
+    result = ev.run()
+    spread = result.report["spread"]
+    assert spread["draws"] == 3 and spread["windows"] == 2 == len(captured)
+    policy = ev.policies["euler10"]
+    single, bias, var = [], [], []
+    for request, ref, w in captured:
+        draws = np.stack(
+            [
+                policy.infer(replace(request, noise_seed=spread_seed(0, w, j))).actions[:1]
+                for j in range(3)
+            ]
+        )[..., ARM]
+        mean = draws.mean(axis=0)
+        single.append(np.abs(draws - ref[:, ARM]).mean())
+        bias.append(np.abs(mean - ref[:, ARM]).mean())
+        var.append(np.abs(draws - mean).mean())
+    s = spread["samplers"]["euler10"]
+    assert s["single_mae"] == pytest.approx(np.mean(single), rel=1e-6)
+    assert s["seed_mean_mae"] == pytest.approx(np.mean(bias), rel=1e-6)
+    assert s["spread"] == pytest.approx(np.mean(var), rel=1e-6) and s["spread"] > 0
+    assert s["seed_mean_mae"] <= s["single_mae"]  # the mean of draws is never further off
+    assert set(spread["samplers"]) == {"euler10", "uniform2", "two_stage"}
+
+
 def test_offline_command_reports_bad_input(tiny_setup, capsys):
     root, ckpt, _ = tiny_setup
     assert main(["offline", offline_yaml(root, ckpt, episodes=[9])]) == 2

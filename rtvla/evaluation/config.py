@@ -38,6 +38,14 @@ class VelocityFieldConfig(Strict):
     windows: int = Field(32, ge=1, description="evenly spaced among the evaluated windows")
 
 
+class SpreadConfig(Strict):
+    """Several noise draws per frame: a sampler's error split into bias and sampling spread."""
+
+    enabled: bool = False
+    draws: int = Field(8, ge=2, description="noise seeds per frame")
+    windows: int = Field(64, ge=1, description="evenly spaced among the evaluated windows")
+
+
 class FKConfig(Strict):
     """ALOHA forward kinematics for TCP errors (needs 14-D ALOHA actions)."""
 
@@ -71,6 +79,7 @@ class OfflineConfig(Strict):
     samplers: list[SamplerEntry] = Field(min_length=1)
     reference: str | None = Field(None, description="label ratios refer to (default: first)")
     velocity_field: VelocityFieldConfig = Field(default_factory=VelocityFieldConfig)
+    spread: SpreadConfig = Field(default_factory=SpreadConfig)
     fk: FKConfig | None = Field(default_factory=FKConfig, description="null: no TCP metrics")
     layout: LayoutConfig = Field(default_factory=LayoutConfig)
     seed: int = Field(0, ge=0, description="noise seed; every sampler gets the same noise")

@@ -17,7 +17,7 @@ import math
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ from rtvla.evaluation import velocity_field
 from rtvla.evaluation.config import OfflineConfig
 from rtvla.evaluation.fk import AlohaFK
 from rtvla.evaluation.metrics import gripper_metrics, joint_metrics, tcp_metrics
+from rtvla.evaluation.spread import SpreadAccumulator, format_spread, spread_seed
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.policies.flow import EXTRAS_OF_FEATURE, FlowParams, FlowPolicy
 from rtvla.runtime.factory import build_sampler
@@ -170,6 +171,11 @@ class OfflineEvaluator:
             self.recorder = velocity_field.RecordingSampler(euler)
             self.vf_policy = FlowPolicy(params, spec, self.recorder)
             self.vf_windows = evenly(len(self.windows), c.velocity_field.windows)
+        self.spread: SpreadAccumulator | None = None
+        self.spread_windows: set[int] = set()
+        if c.spread.enabled:
+            self.spread = SpreadAccumulator(self.layout.arm_joints)
+            self.spread_windows = evenly(len(self.windows), c.spread.windows)
 
     def run(self) -> OfflineResult:
         c = self.config
@@ -206,10 +212,26 @@ class OfflineEvaluator:
                     preds[label].append(np.asarray(reply.actions, dtype=np.float64)[: len(ref)])
                 if w in self.vf_windows:
                     self.vf_policy.infer(request)
+                if w in self.spread_windows:
+                    self.add_spread(request, ref, w)
                 bar.update(1)
         bar.close()
         report = self.report(preds, refs, times, nfe)
         return self.write(report)
+
+    def add_spread(self, request: PolicyRequest, ref: np.ndarray, window: int) -> None:
+        assert self.spread is not None
+        for label, policy in self.policies.items():
+            draws = [
+                np.asarray(
+                    policy.infer(
+                        replace(request, noise_seed=spread_seed(self.config.seed, window, j))
+                    ).actions,
+                    dtype=np.float64,
+                )[: len(ref)]
+                for j in range(self.config.spread.draws)
+            ]
+            self.spread.add(label, np.stack(draws), ref)
 
     def sampler_metrics(
         self, pred: np.ndarray, ref: np.ndarray, times_s: list[float], nfe: int
@@ -262,6 +284,8 @@ class OfflineEvaluator:
         }
         if self.recorder is not None:
             report["velocity_field"] = velocity_field.summarize(self.recorder.calls)
+        if self.spread is not None:
+            report["spread"] = self.spread.summarize(self.config.spread.draws)
         return report
 
     def write(self, report: dict[str, Any]) -> OfflineResult:
@@ -363,4 +387,6 @@ def format_table(report: dict[str, Any]) -> str:
                 else "       -"
             )
             lines.append(f"  {i + 1:<3d} {vf['r_mean'][i]:8.4f} +- {vf['r_std'][i]:.4f}   {theta}")
+    if report.get("spread"):
+        lines += ["", *format_spread(report["spread"])]
     return "\n".join(lines)
