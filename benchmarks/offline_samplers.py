@@ -16,6 +16,9 @@ learned the shortcut (s < t) the second stage asks for.
     python benchmarks/offline_samplers.py           # ~25 min on a shared 2-core CPU box
     python benchmarks/offline_samplers.py --episodes 40 --steps 6000 --device cuda
     python benchmarks/offline_samplers.py --dataset data/transfer_cube --cameras top
+    # the shipped recipe: both models fine-tune the same flow-matching phase-1 checkpoint
+    python benchmarks/offline_samplers.py --train-config configs/train_default_finetune.yaml \
+        --dataset data/transfer_cube_default --steps 3000 --val-episodes 10
 
 Everything lands in --out (dataset, checkpoints, offline.json and PNG per model); a second run
 with the same arguments reuses the dataset and finished checkpoints.
@@ -92,39 +95,46 @@ def train(args: argparse.Namespace, dataset: Path, objective: str) -> Path:
         print(f"{objective}: reusing {last}")
         return last
     (out / "metrics.jsonl").unlink(missing_ok=True)  # a fresh run, not appended to a stale one
-    config = TrainConfig.model_validate(
-        {
-            "name": objective,
-            "seed": args.seed,
-            "out_dir": str(out),
-            "steps": args.steps,
-            "batch_size": args.batch_size,
-            "device": args.device,
-            "torch_threads": args.threads,
-            "progress": not args.no_progress,
-            "dataset": {"kind": "lerobot", "root": str(dataset), "val_episodes": args.val_episodes},
-            "model": {
-                "action_dim": 14,
-                "state_dim": 14,
-                "horizon": args.horizon,
-                "cameras": args.cameras,
-                "image_size": args.image_size,
-                "patch_size": args.patch_size,
-                "width": args.width,
-                "heads": 4,
-                "prefix_layers": 2,
-                "expert_layers": 4,
-            },
-            "objective": {"name": objective},
-            "optimizer": {
-                "lr": args.lr,
-                "end_lr": args.lr / 10,
-                "warmup_steps": min(200, args.steps // 10),
-            },
-            "validation": {"every": max(1, args.steps // 4), "windows": 128},
-            "checkpoint_every": max(1, args.steps // 4),
-        }
-    )
+    if args.train_config:
+        config = from_train_config(args, dataset, objective, out)
+    else:
+        config = TrainConfig.model_validate(
+            {
+                "name": objective,
+                "seed": args.seed,
+                "out_dir": str(out),
+                "steps": args.steps,
+                "batch_size": args.batch_size,
+                "device": args.device,
+                "torch_threads": args.threads,
+                "progress": not args.no_progress,
+                "dataset": {
+                    "kind": "lerobot",
+                    "root": str(dataset),
+                    "val_episodes": args.val_episodes,
+                },
+                "model": {
+                    "action_dim": 14,
+                    "state_dim": 14,
+                    "horizon": args.horizon,
+                    "cameras": args.cameras,
+                    "image_size": args.image_size,
+                    "patch_size": args.patch_size,
+                    "width": args.width,
+                    "heads": 4,
+                    "prefix_layers": 2,
+                    "expert_layers": 4,
+                },
+                "objective": {"name": objective},
+                "optimizer": {
+                    "lr": args.lr,
+                    "end_lr": args.lr / 10,
+                    "warmup_steps": min(200, args.steps // 10),
+                },
+                "validation": {"every": max(1, args.steps // 4), "windows": 128},
+                "checkpoint_every": max(1, args.steps // 4),
+            }
+        )
     start = time.perf_counter()
     result = Trainer(config).run()
     print(
@@ -132,6 +142,21 @@ def train(args: argparse.Namespace, dataset: Path, objective: str) -> Path:
         f"({result.steps_per_s:.1f} steps/s), val_loss {result.history[-1]['val_loss']:.4f}"
     )
     return result.checkpoint
+
+
+def from_train_config(
+    args: argparse.Namespace, dataset: Path, objective: str, out: Path
+) -> TrainConfig:
+    """A training YAML (e.g. the shipped fine-tune recipe) with only the objective changed."""
+    import yaml
+
+    raw = yaml.safe_load(Path(args.train_config).read_text())
+    raw.update(name=objective, out_dir=str(out), steps=args.steps, seed=args.seed)
+    raw["progress"] = not args.no_progress
+    raw["objective"] = {"name": objective}  # each objective's defaults (Algorithm 1's values)
+    raw["dataset"]["root"] = str(dataset)
+    raw["dataset"]["val_episodes"] = args.val_episodes
+    return TrainConfig.model_validate(raw)
 
 
 def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, objective: str) -> dict:
@@ -148,6 +173,7 @@ def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, objective: str
                 {"name": "two_stage"},
             ],
             "velocity_field": {"steps": 10, "windows": 32},
+            "spread": {"enabled": True, "draws": 8, "windows": 64},
             "seed": args.seed,
             "device": args.device,
             "torch_threads": args.threads,
@@ -194,6 +220,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--patch-size", type=int, default=8)
     p.add_argument("--width", type=int, default=128)
     p.add_argument("--horizon", type=int, default=50)
+    p.add_argument(
+        "--train-config",
+        help="train both models from this YAML, objective swapped (model flags then unused)",
+    )
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=3e-4)
@@ -218,7 +248,12 @@ def main(argv: list[str] | None = None) -> int:
     ds = LeRobotDataset(dataset)
     frames = (
         f"{ds.num_episodes} episodes / {ds.num_frames} frames "
-        f"({args.val_episodes} held out), cameras {args.cameras or 'none'}"
+        f"({args.val_episodes} held out), "
+        + (
+            f"trained from {args.train_config}"
+            if args.train_config
+            else f"cameras {args.cameras or 'none'}"
+        )
     )
     reports = {}
     for objective in OBJECTIVES:
