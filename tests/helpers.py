@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -54,3 +56,48 @@ def trace(run_dir: Path) -> dict[str, list[dict]]:
         kind: read_trace(run_dir, kind)
         for kind in ("observations", "requests", "chunks", "actions", "events")
     }
+
+
+_SENTINEL = """
+import signal, sys, time
+rate = float(sys.argv[1])
+period, t0, k, missed = 1.0 / rate, time.monotonic(), 0, 0
+
+def report(*_):
+    print(missed, flush=True)
+    sys.exit(0)
+
+signal.signal(signal.SIGTERM, report)
+while time.monotonic() < t0 + 120:
+    delay = t0 + k * period - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+    latest = int((time.monotonic() - t0) / period)
+    if latest > k:
+        missed += latest - k
+        k = latest
+    k += 1
+report()
+"""
+
+
+class PauseSentinel:
+    """A bare `time.sleep` deadline loop in its own process while a real-time test runs.
+
+    This VM pauses as a whole at times (tens of ms, in bursts); no publisher keeps its ticks
+    through that. The ticks the sentinel misses measure those pauses, so a test can tell the
+    machine's losses from the publisher's own.
+    """
+
+    def __init__(self, rate: float) -> None:
+        self.args = [sys.executable, "-c", _SENTINEL, str(rate)]
+        self.missed = 0
+
+    def __enter__(self) -> PauseSentinel:
+        self._proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, text=True)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._proc.terminate()
+        out, _ = self._proc.communicate(timeout=30)
+        self.missed = int(out.strip() or 0)

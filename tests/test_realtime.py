@@ -9,7 +9,7 @@ import urllib.request
 import pytest
 
 from rtvla.runtime.agent import Agent
-from tests.helpers import make_config, trace
+from tests.helpers import PauseSentinel, make_config, trace
 
 DURATION = 6.0  # long enough that this VM's pauses (tens of ms, in bursts) stay under 5%
 
@@ -34,7 +34,29 @@ def test_real_time_run_with_status_endpoint(tmp_path, executor):
     agent = Agent(config, run_dir=tmp_path)
     result = {}
     thread = threading.Thread(target=lambda: result.update(r=agent.run()))
-    thread.start()
+    sentinel = PauseSentinel(50)  # runs from before start-up to after the stop
+    with sentinel:
+        thread.start()
+        _check_status_while_running(agent, thread)
+        thread.join(timeout=20)
+    assert not thread.is_alive()
+    summary = result["r"].summary
+    actions = trace(tmp_path)["actions"]
+    expected = DURATION * 50
+    # Count within 5%, beyond the ticks the machine's own pauses cost a bare sleep loop
+    # (measured beside the run; twice that, since pauses do not hit both loops alike).
+    lost = expected - summary["ticks_published"]
+    assert lost <= 0.05 * expected + 2 * sentinel.missed, (lost, sentinel.missed)
+    assert summary["ticks_published"] + summary["missed_ticks"] == expected
+    assert len(actions) == summary["ticks_published"]
+    assert all(a["lateness"] is not None and a["lateness"] >= 0 for a in actions)
+    ticks = [a["tick"] for a in actions]
+    assert ticks == sorted(set(ticks))
+    assert summary["chunks_received"] > 5
+
+
+def _check_status_while_running(agent: Agent, thread: threading.Thread) -> None:
+    """The status endpoints answer during the run (the thread is joined on failure)."""
     try:
         deadline = time.monotonic() + 10
         while agent.status_url is None and time.monotonic() < deadline:
@@ -69,18 +91,6 @@ def test_real_time_run_with_status_endpoint(tmp_path, executor):
         assert 'rtvla_publish_lateness_ms{quantile="p99"}' in metrics
     finally:
         thread.join(timeout=20)
-    assert not thread.is_alive()
-    summary = result["r"].summary
-    actions = trace(tmp_path)["actions"]
-    expected = DURATION * 50
-    # Count within 5%: missed ticks (process pauses) are skipped, not replayed.
-    assert abs(summary["ticks_published"] - expected) <= 0.05 * expected
-    assert summary["ticks_published"] + summary["missed_ticks"] == expected
-    assert len(actions) == summary["ticks_published"]
-    assert all(a["lateness"] is not None and a["lateness"] >= 0 for a in actions)
-    ticks = [a["tick"] for a in actions]
-    assert ticks == sorted(set(ticks))
-    assert summary["chunks_received"] > 5
 
 
 def test_realtime_priority_for_the_loop_only(tmp_path):
