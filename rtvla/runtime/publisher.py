@@ -85,6 +85,11 @@ class Publisher:
         elif not action.hold and was_holding:
             self.trace.event("hold_end", tick=action.tick, held=action.tick - self._hold_start)
 
+    def _count_missed(self, first: int, count: int) -> None:
+        if count > 0:
+            self.stats.missed_ticks += count
+            self.trace.event("missed_ticks", first=first, count=count)
+
     async def run(self, until: float | None = None) -> None:
         """Publish until stopped; with `until`, ticks due at or after it are not published."""
         timer = self.clock.timer()
@@ -99,10 +104,12 @@ class Publisher:
                     return
                 await timer.wait_until(self.grid.due(tick))
                 latest = self.grid.latest_due(self.clock.now())
+                end = None if until is None else self.grid.first_tick_at_or_after(until)
+                if end is not None and latest >= end:  # woke past the end of the run
+                    self._count_missed(tick, end - tick)
+                    return
                 if latest > tick:
-                    missed = latest - tick
-                    self.stats.missed_ticks += missed
-                    self.trace.event("missed_ticks", first=tick, count=missed)
+                    self._count_missed(tick, latest - tick)
                     tick = latest
                 self.publish(tick)
                 tick += 1
