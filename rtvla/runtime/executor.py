@@ -121,7 +121,7 @@ class BackendRecipe:
 def default_worker_threads() -> int:
     """Leave one CPU to the event loop: intra-op threads on every core starve the publisher,
     and in a worker process they oversubscribe badly (measured: 10x slower calls on 2 cores;
-    in a worker thread, 10 calls/s instead of 24 beside a 200 Hz publisher)."""
+    in a worker thread, 9.8 calls/s instead of 24.4 beside a 200 Hz publisher)."""
     return max(1, len(os.sched_getaffinity(0)) - 1)
 
 
