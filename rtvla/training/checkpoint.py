@@ -105,7 +105,8 @@ def load_checkpoint(path: str | Path, expect: FlowModelConfig | None = None) -> 
     """Load a checkpoint; with `expect`, any difference in model config is an error."""
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"checkpoint not found: {path}")
+        where = "" if path.is_absolute() else f" (relative to the current directory {Path.cwd()})"
+        raise CheckpointError(f"checkpoint not found: {path}{where}")
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
