@@ -21,8 +21,8 @@ import numpy as np
 
 
 def spread_seed(seed: int, window: int, draw: int) -> int:
-    """Noise seeds disjoint from the main evaluation's (which uses draw-free seeds)."""
-    return (seed * 1_000_003 + window * 1_009 + draw + 1) % (2**63) + 2**40
+    """Fresh noise per draw, offset from the main evaluation's seeds (window indices)."""
+    return (2**40 + seed * 1_000_003 + window * 1_009 + draw) % (2**63)
 
 
 @dataclass

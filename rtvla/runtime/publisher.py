@@ -96,15 +96,16 @@ class Publisher:
         tick = max(0, self.grid.first_tick_at_or_after(self.clock.now()))  # tick 0 is t0
         if self.buffer.last_published_tick is not None:
             tick = max(tick, self.buffer.last_published_tick + 1)
+        # The first tick that is not the run's own (due at or after `until`).
+        end = None if until is None else self.grid.first_tick_at_or_after(until)
         try:
             while True:
                 self.next_tick = tick
-                if until is not None and self.grid.due(tick) >= until:
+                if end is not None and tick >= end:
                     await timer.wait_until(until)
                     return
                 await timer.wait_until(self.grid.due(tick))
                 latest = self.grid.latest_due(self.clock.now())
-                end = None if until is None else self.grid.first_tick_at_or_after(until)
                 if end is not None and latest >= end:  # woke past the end of the run
                     self._count_missed(tick, end - tick)
                     return
