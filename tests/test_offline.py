@@ -330,18 +330,24 @@ def test_offline_command_end_to_end(tiny_setup, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
 
 
-def test_offline_metrics_match_a_direct_computation(tiny_setup):
-    """The reported MAE is the one computed from the policy's own chunk[0] on those frames."""
+def episode_2_evaluator(root, ckpt, windows: int, out: str, **patch):
+    """An evaluator on held-out episode 2, no FK, no velocity field; `patch` sets more keys."""
     from rtvla.evaluation.offline import OfflineEvaluator
-    from rtvla.runtime.types import PolicyRequest, RequestPlan
 
-    root, ckpt, source = tiny_setup
-    path = offline_yaml(root, ckpt, windows=5, episodes=[2], fk=None, out_dir=str(root / "o2"))
+    path = offline_yaml(root, ckpt, windows=windows, episodes=[2], fk=None, out_dir=str(root / out))
     with open(path) as f:
         raw = yaml.safe_load(f)
     raw["velocity_field"]["enabled"] = False
-    cfg = OfflineConfig.model_validate(raw)
-    ev = OfflineEvaluator(cfg)
+    raw.update(patch)
+    return OfflineEvaluator(OfflineConfig.model_validate(raw))
+
+
+def test_offline_metrics_match_a_direct_computation(tiny_setup):
+    """The reported MAE is the one computed from the policy's own chunk[0] on those frames."""
+    from rtvla.runtime.types import PolicyRequest, RequestPlan
+
+    root, ckpt, source = tiny_setup
+    ev = episode_2_evaluator(root, ckpt, windows=5, out="o2")
     result = ev.run()
     policy = ev.policies["two_stage"]
     ep = LeRobotDataset(root / "ds").episode(2)  # decoded video frames, not the originals
@@ -372,16 +378,11 @@ def test_sampling_spread_splits_the_error_into_bias_and_draw_variation(tiny_setu
     """Spread numbers equal a direct computation from the policy's draws on those frames."""
     from dataclasses import replace
 
-    from rtvla.evaluation.offline import OfflineEvaluator
     from rtvla.evaluation.spread import spread_seed
 
     root, ckpt, _ = tiny_setup
-    path = offline_yaml(root, ckpt, windows=4, episodes=[2], fk=None, out_dir=str(root / "o3"))
-    with open(path) as f:
-        raw = yaml.safe_load(f)
-    raw["velocity_field"]["enabled"] = False
-    raw["spread"] = {"enabled": True, "draws": 3, "windows": 2}
-    ev = OfflineEvaluator(OfflineConfig.model_validate(raw))
+    spread = {"enabled": True, "draws": 3, "windows": 2}
+    ev = episode_2_evaluator(root, ckpt, windows=4, out="o3", spread=spread)
     captured = []
     original = ev.add_spread
 
