@@ -20,6 +20,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from rtvla.cli.common import add_overrides_arg
+
 SAMPLERS = {
     "euler10": ("euler", {"steps": 10}),
     "euler5": ("euler", {"steps": 5}),
@@ -93,14 +95,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1000, help="seed of each condition's first episode")
     p.add_argument("--jobs", type=int, default=2, help="worker processes")
     p.add_argument("--json", type=Path, help="also write the rows here")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a value of the run config (repeatable)",
-    )
+    add_overrides_arg(p, example="clock.model_latency.ms=60")
     args = p.parse_args()
     if not Path(args.checkpoint).is_file():
         p.error(f"checkpoint not found: {args.checkpoint}")

@@ -20,6 +20,11 @@ def add_config_args(
     p: argparse.ArgumentParser, what: str = "config", example: str = "rates.publish_hz=100"
 ) -> None:
     p.add_argument("config", help=f"YAML {what} file")
+    add_overrides_arg(p, example)
+
+
+def add_overrides_arg(p: argparse.ArgumentParser, example: str = "rates.publish_hz=100") -> None:
+    """`--set KEY=VALUE` (repeatable), collected in `args.overrides`."""
     p.add_argument(
         "--set",
         dest="overrides",
