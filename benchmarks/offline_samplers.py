@@ -98,43 +98,7 @@ def train(args: argparse.Namespace, dataset: Path, objective: str) -> Path:
     if args.train_config:
         config = from_train_config(args, dataset, objective, out)
     else:
-        config = TrainConfig.model_validate(
-            {
-                "name": objective,
-                "seed": args.seed,
-                "out_dir": str(out),
-                "steps": args.steps,
-                "batch_size": args.batch_size,
-                "device": args.device,
-                "torch_threads": args.threads,
-                "progress": not args.no_progress,
-                "dataset": {
-                    "kind": "lerobot",
-                    "root": str(dataset),
-                    "val_episodes": args.val_episodes,
-                },
-                "model": {
-                    "action_dim": 14,
-                    "state_dim": 14,
-                    "horizon": args.horizon,
-                    "cameras": args.cameras,
-                    "image_size": args.image_size,
-                    "patch_size": args.patch_size,
-                    "width": args.width,
-                    "heads": 4,
-                    "prefix_layers": 2,
-                    "expert_layers": 4,
-                },
-                "objective": {"name": objective},
-                "optimizer": {
-                    "lr": args.lr,
-                    "end_lr": args.lr / 10,
-                    "warmup_steps": min(200, args.steps // 10),
-                },
-                "validation": {"every": max(1, args.steps // 4), "windows": 128},
-                "checkpoint_every": max(1, args.steps // 4),
-            }
-        )
+        config = scratch_config(args, dataset, objective, out)
     start = time.perf_counter()
     result = Trainer(config).run()
     print(
@@ -144,13 +108,56 @@ def train(args: argparse.Namespace, dataset: Path, objective: str) -> Path:
     return result.checkpoint
 
 
+def scratch_config(
+    args: argparse.Namespace, dataset: Path, objective: str, out: Path
+) -> TrainConfig:
+    """A model trained from scratch with the benchmark's own flags."""
+    return TrainConfig.model_validate(
+        {
+            "name": objective,
+            "seed": args.seed,
+            "out_dir": str(out),
+            "steps": args.steps,
+            "batch_size": args.batch_size,
+            "device": args.device,
+            "torch_threads": args.threads,
+            "progress": not args.no_progress,
+            "dataset": {
+                "kind": "lerobot",
+                "root": str(dataset),
+                "val_episodes": args.val_episodes,
+            },
+            "model": {
+                "action_dim": 14,
+                "state_dim": 14,
+                "horizon": args.horizon,
+                "cameras": args.cameras,
+                "image_size": args.image_size,
+                "patch_size": args.patch_size,
+                "width": args.width,
+                "heads": 4,
+                "prefix_layers": 2,
+                "expert_layers": 4,
+            },
+            "objective": {"name": objective},
+            "optimizer": {
+                "lr": args.lr,
+                "end_lr": args.lr / 10,
+                "warmup_steps": min(200, args.steps // 10),
+            },
+            "validation": {"every": max(1, args.steps // 4), "windows": 128},
+            "checkpoint_every": max(1, args.steps // 4),
+        }
+    )
+
+
 def from_train_config(
     args: argparse.Namespace, dataset: Path, objective: str, out: Path
 ) -> TrainConfig:
     """A training YAML (e.g. the shipped fine-tune recipe) with only the objective changed."""
-    import yaml
+    from rtvla.config.loading import load_raw
 
-    raw = yaml.safe_load(Path(args.train_config).read_text())
+    raw = load_raw(args.train_config)
     raw.update(name=objective, out_dir=str(out), steps=args.steps, seed=args.seed)
     raw["progress"] = not args.no_progress
     raw["objective"] = {"name": objective}  # each objective's defaults (Algorithm 1's values)
