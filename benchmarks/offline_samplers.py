@@ -36,7 +36,7 @@ import torch
 
 from rtvla.evaluation.config import OfflineConfig
 from rtvla.evaluation.offline import OfflineEvaluator, format_table, json_safe
-from rtvla.training.checkpoint import load_checkpoint
+from rtvla.model.checkpoint import load_checkpoint
 from rtvla.training.config import TrainConfig
 from rtvla.training.trainer import Trainer
 

@@ -53,10 +53,10 @@ def steal_seconds() -> float:
 def make_checkpoint(path: Path, width: int, layers: int) -> Path:
     import torch
 
+    from rtvla.model.checkpoint import Checkpoint, save_checkpoint
     from rtvla.model.config import FlowModelConfig
     from rtvla.model.normalize import Normalizer
     from rtvla.model.policy import FlowPolicyModel
-    from rtvla.training.checkpoint import Checkpoint, save_checkpoint
 
     torch.manual_seed(0)
     cfg = FlowModelConfig(width=width, expert_layers=layers)
@@ -66,14 +66,14 @@ def make_checkpoint(path: Path, width: int, layers: int) -> Path:
 
 def build_flow_policy(checkpoint: Path, torch_threads: int | None = None):
     from rtvla.interfaces.policy import PolicySpec
-    from rtvla.runtime.factory import build_policy
+    from rtvla.plugins.factory import build_policy
 
     params = {"checkpoint": str(checkpoint), "torch_threads": torch_threads}
     return build_policy("flow", params, "euler", {"steps": 10}, PolicySpec(14, 14, 0.02))
 
 
 def a_request(i: int):
-    from rtvla.runtime.types import PolicyRequest, RequestPlan
+    from rtvla.core.types import PolicyRequest, RequestPlan
 
     state = np.sin(np.arange(14) + i * 0.1)
     return PolicyRequest(i, state, {}, "transfer the cube", RequestPlan(0, 50), noise_seed=i)

@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.interfaces.policy import PolicySpec
+from rtvla.model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from rtvla.model.config import FlowModelConfig
 from rtvla.model.normalize import Normalizer
 from rtvla.model.policy import FlowPolicyModel
-from rtvla.runtime.factory import build_policy, build_sampler
-from rtvla.runtime.types import PolicyRequest, RequestPlan
-from rtvla.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from rtvla.plugins.factory import build_policy, build_sampler
 
 REPORT = {"T_cond": 12.06, "T_step": 4.95, "euler10": 61.557, "two_stage": 21.956, "ratio": 2.804}
 SAMPLERS = [

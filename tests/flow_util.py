@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
+from rtvla.model.checkpoint import Checkpoint, git_revision, save_checkpoint
 from rtvla.model.config import FlowModelConfig
 from rtvla.model.normalize import Normalizer
 from rtvla.model.policy import FlowPolicyModel
-from rtvla.training.checkpoint import Checkpoint, git_revision, save_checkpoint
 from rtvla.training.data import WindowSampler
 from rtvla.training.synthetic import generate_episodes
 

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from rtvla.runtime.ticks import TickGrid
+from rtvla.core.ticks import TickGrid
 from tests.helpers import run_agent, trace
 
 DURATION = 4.0

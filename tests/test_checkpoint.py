@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from rtvla.interfaces.policy import PolicySpec
-from rtvla.runtime.factory import build_policy
-from rtvla.training.checkpoint import CheckpointError, load_checkpoint
+from rtvla.model.checkpoint import CheckpointError, load_checkpoint
+from rtvla.plugins.factory import build_policy
 from rtvla.training.config import TrainConfig
 from rtvla.training.trainer import Trainer
 from tests.flow_util import (  # noqa: F401

@@ -12,11 +12,11 @@ import torch
 
 from rtvla.cli.main import main as cli_main
 from rtvla.config.loading import load_raw
+from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.datasets import LeRobotDataset
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.model.normalize import Normalizer
-from rtvla.runtime.factory import build_policy
-from rtvla.runtime.types import PolicyRequest, RequestPlan
+from rtvla.plugins.factory import build_policy
 from rtvla.trace.writer import TRACE_FILES
 from rtvla.training.config import TrainConfig
 from rtvla.training.data import InMemoryEpisodes, WindowSampler, state_stats
@@ -119,7 +119,7 @@ def test_pose_policy_reads_the_object_pose_from_extras(pose_dataset, tmp_path):
 
 def test_pose_policy_refuses_an_unknown_state_feature(pose_dataset, tmp_path):
     ckpt_path = _train_tiny(pose_dataset, tmp_path / "train")
-    from rtvla.training.checkpoint import load_checkpoint, save_checkpoint
+    from rtvla.model.checkpoint import load_checkpoint, save_checkpoint
 
     ckpt = load_checkpoint(ckpt_path)
     ckpt.train_config["dataset"]["state_features"] = ["observation.state", "observation.secret"]
@@ -132,7 +132,7 @@ def test_pose_policy_refuses_an_unknown_state_feature(pose_dataset, tmp_path):
 def test_shipped_checkpoint_is_small_and_state_plus_pose():
     assert DEFAULT_CKPT.is_file(), "the default checkpoint must be committed"
     assert DEFAULT_CKPT.stat().st_size < 16e6
-    from rtvla.training.checkpoint import load_checkpoint
+    from rtvla.model.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(DEFAULT_CKPT)
     assert ckpt.optimizer_state is None  # weights only
@@ -156,7 +156,7 @@ def test_demo_runs_one_episode_of_transfer_cube_with_the_shipped_policy(tmp_path
 
 
 def test_camera_checkpoint_beside_the_default_sees_three_cameras_and_runs(tmp_path, capsys):
-    from rtvla.training.checkpoint import load_checkpoint
+    from rtvla.model.checkpoint import load_checkpoint
 
     path = Path("checkpoints/default/transfer_cube_cameras.pt")
     ckpt = load_checkpoint(path)

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
+from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.flow.integrate import FlowStep, SamplerHooks
 from rtvla.interfaces.policy import PolicySpec
+from rtvla.plugins.factory import build_policy, build_sampler
 from rtvla.plugins.registry import load_plugin
 from rtvla.runtime.agent import Agent, StartupError
-from rtvla.runtime.factory import build_policy, build_sampler
-from rtvla.runtime.types import PolicyRequest, RequestPlan
 from tests.helpers import make_config, run_agent, trace
 
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from rtvla.cli.main import main as cli_main
+from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.policies.expert import ExpertParams, ExpertPolicy
 from rtvla.robots.mujoco_aloha import MujocoAlohaParams
 from rtvla.robots.mujoco_aloha.rollout import ExpertController, hold_still, run_episodes
-from rtvla.runtime.types import PolicyRequest, RequestPlan
 from rtvla.trace.writer import read_trace
 
 

@@ -11,13 +11,13 @@ import torch
 from pydantic import BaseModel, ConfigDict
 
 from rtvla.config.loading import validate
+from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.flow.integrate import SamplerHooks
 from rtvla.interfaces.policy import PolicySpec
+from rtvla.plugins.factory import build_policy, build_sampler
 from rtvla.plugins.registry import PluginError
 from rtvla.runtime.agent import Agent
 from rtvla.runtime.executor import ThreadRunner
-from rtvla.runtime.factory import build_policy, build_sampler
-from rtvla.runtime.types import PolicyRequest, RequestPlan
 from tests.flow_util import one_torch_thread, tiny_config, write_checkpoint  # noqa: F401
 from tests.helpers import BASE, merge, trace
 

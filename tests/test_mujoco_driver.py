@@ -257,8 +257,8 @@ def test_real_clock_physics_tracks_wall_time_off_the_loop():
 
 
 def test_render_subprocess_draws_the_same_image_as_inline():
-    from rtvla.robots.mujoco_aloha.cameras import FrameRenderer
     from rtvla.robots.mujoco_aloha.render_worker import ProcessRenderer, SceneKey
+    from rtvla.robots.mujoco_aloha.renderer import FrameRenderer
 
     robot, _ = make(VirtualClock(), cameras=["top"], width=64, height=48)
     model, qpos = robot.core.model, robot.core.data.qpos.copy()

@@ -18,8 +18,8 @@ from rtvla.evaluation.fk import AlohaFK, rotation_error_deg, tcp_errors
 from rtvla.evaluation.metrics import ActionLayout, gripper_metrics, joint_metrics, tcp_metrics
 from rtvla.evaluation.offline import select_episodes, select_windows
 from rtvla.evaluation.velocity_field import RecordingSampler, rms_and_angles, summarize
+from rtvla.plugins.factory import build_sampler
 from rtvla.robots.mujoco_aloha.scene import START_ACTION
-from rtvla.runtime.factory import build_sampler
 from rtvla.training.synthetic import generate_episodes
 from rtvla.training.trainer import Trainer
 from tests.flow_util import one_torch_thread, tiny_config  # noqa: F401
@@ -344,7 +344,7 @@ def episode_2_evaluator(root, ckpt, windows: int, out: str, **patch):
 
 def test_offline_metrics_match_a_direct_computation(tiny_setup):
     """The reported MAE is the one computed from the policy's own chunk[0] on those frames."""
-    from rtvla.runtime.types import PolicyRequest, RequestPlan
+    from rtvla.core.types import PolicyRequest, RequestPlan
 
     root, ckpt, source = tiny_setup
     ev = episode_2_evaluator(root, ckpt, windows=5, out="o2")

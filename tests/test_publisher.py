@@ -9,12 +9,12 @@ import pytest
 
 from rtvla.clock.base import Timer
 from rtvla.clock.virtual import VirtualClock
+from rtvla.core.buffer import ActionBuffer
+from rtvla.core.ticks import TickGrid
 from rtvla.interfaces.strategy import StrategyContext
-from rtvla.runtime.buffer import ActionBuffer
-from rtvla.runtime.factory import build_strategy
+from rtvla.plugins.factory import build_strategy
 from rtvla.runtime.publisher import Publisher
 from rtvla.runtime.stats import RunStats
-from rtvla.runtime.ticks import TickGrid
 from rtvla.trace.writer import TraceWriter
 
 

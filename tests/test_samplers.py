@@ -8,7 +8,7 @@ import torch
 
 from rtvla.flow.integrate import SamplerHooks
 from rtvla.interfaces.base import ParamsError
-from rtvla.runtime.factory import build_sampler
+from rtvla.plugins.factory import build_sampler
 
 
 def affine_field(a: float, b: float, c: float):

@@ -5,7 +5,7 @@ import os
 import numpy as np
 
 from rtvla.datasets.video import VideoFileEncoder, VideoOptions
-from rtvla.runtime.scheduling import current_scheduling, keep_scheduling
+from rtvla.scheduling import current_scheduling, keep_scheduling
 
 
 def test_av1_encoding_leaves_the_thread_scheduling_alone(tmp_path):

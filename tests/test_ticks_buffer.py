@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from rtvla.runtime.buffer import ActionBuffer, StaleTickError
-from rtvla.runtime.ticks import TickGrid
-from rtvla.runtime.types import Contribution
+from rtvla.core.buffer import ActionBuffer, StaleTickError
+from rtvla.core.ticks import TickGrid
+from rtvla.core.types import Contribution
 
 
 def test_grid_maps_ticks_and_times():

@@ -12,9 +12,9 @@ import torch
 import yaml
 
 from rtvla.cli.main import main
+from rtvla.model.checkpoint import load_checkpoint
 from rtvla.model.normalize import Normalizer
-from rtvla.runtime.factory import build_sampler
-from rtvla.training.checkpoint import load_checkpoint
+from rtvla.plugins.factory import build_sampler
 from rtvla.training.config import OptimizerConfig, TrainConfig
 from rtvla.training.data import InMemoryEpisodes, WindowSampler, open_dataset
 from rtvla.training.evaluate import sampled_action_mse, validation_loss

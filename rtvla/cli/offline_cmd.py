@@ -36,7 +36,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 
 def handle(args: argparse.Namespace) -> int:
     from rtvla.evaluation.config import OfflineConfig
-    from rtvla.training.checkpoint import CheckpointError
+    from rtvla.model.checkpoint import CheckpointError
 
     try:
         config = load_model(args, OfflineConfig, _overrides(args))

@@ -36,7 +36,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from rtvla.training.checkpoint import CheckpointError
+    from rtvla.model.checkpoint import CheckpointError
     from rtvla.training.config import TrainConfig
 
     try:

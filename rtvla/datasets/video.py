@@ -18,7 +18,7 @@ import av
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from rtvla.runtime.scheduling import keep_scheduling
+from rtvla.scheduling import keep_scheduling
 
 # codec name in info.json (as ffprobe reports it) -> (encoder, default crf, default preset)
 _CODECS: dict[str, tuple[str, int, str]] = {

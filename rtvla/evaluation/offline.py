@@ -26,16 +26,16 @@ import structlog
 import torch
 from tqdm import tqdm
 
+from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.evaluation import velocity_field
 from rtvla.evaluation.config import OfflineConfig
 from rtvla.evaluation.fk import AlohaFK
 from rtvla.evaluation.metrics import gripper_metrics, joint_metrics, tcp_metrics
 from rtvla.evaluation.spread import SpreadAccumulator, format_spread, spread_seed
 from rtvla.interfaces.policy import PolicySpec
+from rtvla.model.checkpoint import load_checkpoint
+from rtvla.plugins.factory import build_sampler
 from rtvla.policies.flow import EXTRAS_OF_FEATURE, FlowParams, FlowPolicy
-from rtvla.runtime.factory import build_sampler
-from rtvla.runtime.types import PolicyRequest, RequestPlan
-from rtvla.training.checkpoint import load_checkpoint
 from rtvla.training.data import ACTION, IMAGE_PREFIX, STATE, open_dataset
 
 log = structlog.get_logger("rtvla.offline")

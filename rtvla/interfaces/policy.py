@@ -8,9 +8,9 @@ from typing import ClassVar
 
 from pydantic import BaseModel
 
+from rtvla.core.types import PolicyReply, PolicyRequest
 from rtvla.interfaces.base import Plugin
 from rtvla.interfaces.sampler import Sampler
-from rtvla.runtime.types import PolicyReply, PolicyRequest
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,18 @@ class PolicyBackend(Plugin, abc.ABC):
     @property
     @abc.abstractmethod
     def horizon(self) -> int: ...
+
+    @property
+    def action_period(self) -> float | None:
+        """Seconds between consecutive actions of a chunk (a checkpoint knows its dataset's
+        fps). None: the backend follows the robot's control period (`spec.control_period`)."""
+        return None
+
+    @property
+    def required_inputs(self) -> frozenset[str]:
+        """Observation inputs a request must carry: "state", "image:<camera>", "extra:<key>".
+        The inference loop waits for an observation that has them all."""
+        return frozenset()
 
     def infer(self, request: PolicyRequest) -> PolicyReply:
         """Blocking compute; the runtime calls it in an executor (or inline in virtual time)."""

@@ -10,8 +10,8 @@ import numpy as np
 from pydantic import BaseModel
 
 from rtvla.clock.base import Clock
+from rtvla.core.types import Observation
 from rtvla.interfaces.base import Plugin
-from rtvla.runtime.types import Observation
 
 
 @dataclass(frozen=True)
@@ -21,6 +21,10 @@ class RobotSpec:
     cameras: tuple[str, ...] = ()
     joint_names: tuple[str, ...] = ()
     has_tasks: bool = False
+    # How `Observation.stamp` is chosen: "received" (host receipt of the state), "state" (the
+    # state's reported stamp), "oldest_sensor" (the oldest input the policy sees) or
+    # "corrected" (reported stamps corrected by calibrated per-sensor offsets). Traced.
+    stamp_rule: str = "received"
 
 
 @dataclass
@@ -66,6 +70,14 @@ class Robot(Plugin, abc.ABC):
 
     @abc.abstractmethod
     def command(self, action: np.ndarray, publish_time: float) -> None: ...
+
+    def safe_hold_command(self) -> np.ndarray | None:
+        """A command that holds the robot where it is (e.g. its current position setpoint).
+
+        The publisher sends it for ticks before the first valid command; None (the default)
+        means the driver cannot name one, and then nothing is published until a chunk arrives.
+        """
+        return None
 
     def episode_status(self) -> EpisodeStatus | None:
         """None for robots without tasks."""

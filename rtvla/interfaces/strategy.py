@@ -9,10 +9,10 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel
 
+from rtvla.core.buffer import ActionBuffer
+from rtvla.core.ticks import TickGrid
+from rtvla.core.types import Chunk, Observation, PublishedAction, RequestPlan
 from rtvla.interfaces.base import Plugin
-from rtvla.runtime.buffer import ActionBuffer
-from rtvla.runtime.ticks import TickGrid
-from rtvla.runtime.types import Chunk, Observation, PublishedAction, RequestPlan
 
 
 @dataclass(frozen=True)

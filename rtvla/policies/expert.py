@@ -15,11 +15,11 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from rtvla.core.types import PolicyReply, PolicyRequest
 from rtvla.interfaces.policy import PolicyBackend, PolicySpec
 from rtvla.interfaces.sampler import Sampler
 from rtvla.robots.mujoco_aloha.experts import ExpertPlan, ExpertPlanner, expert_rng
 from rtvla.robots.mujoco_aloha.tasks import get_task
-from rtvla.runtime.types import PolicyReply, PolicyRequest
 
 REQUIRED_EXTRAS = ("object_init", "episode_time", "episode_seed", "condition_index")
 

@@ -21,18 +21,18 @@ import structlog
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 
+from rtvla.core.types import PolicyReply, PolicyRequest, RequestPlan
 from rtvla.flow.context import HookContext, TokenConditioning
 from rtvla.flow.integrate import SamplerHooks
 from rtvla.interfaces.base import validate_params
 from rtvla.interfaces.policy import PolicyBackend, PolicySpec
 from rtvla.interfaces.sampler import Sampler
+from rtvla.model.checkpoint import load_checkpoint
 from rtvla.model.policy import PrefixCache, PrefixInputs
 from rtvla.model.prefix import prepare_images
 from rtvla.model.tokenizer import ByteTokenizer
+from rtvla.plugins.factory import build_sampler
 from rtvla.plugins.registry import PluginError, discover, load_plugin
-from rtvla.runtime.factory import build_sampler
-from rtvla.runtime.types import PolicyReply, PolicyRequest, RequestPlan
-from rtvla.training.checkpoint import load_checkpoint
 
 log = structlog.get_logger("rtvla.policies.flow")
 

@@ -16,9 +16,9 @@ import time
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from rtvla.core.types import PolicyReply, PolicyRequest
 from rtvla.interfaces.policy import PolicyBackend, PolicySpec
 from rtvla.interfaces.sampler import Sampler
-from rtvla.runtime.types import PolicyReply, PolicyRequest
 
 
 class ScriptedParams(BaseModel):

@@ -14,9 +14,9 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from rtvla.core.types import Observation
 from rtvla.interfaces.robot import Robot, RobotContext, RobotSpec
 from rtvla.robots.delays import DelaySpec, fixed, off
-from rtvla.runtime.types import Observation
 
 
 class KinematicParams(BaseModel):

@@ -16,11 +16,14 @@ import structlog
 from rtvla.clock import make_clock
 from rtvla.clock.base import Clock
 from rtvla.config.models import RunConfig
+from rtvla.core.buffer import ActionBuffer
+from rtvla.core.ticks import TickGrid
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.interfaces.robot import RobotContext
 from rtvla.interfaces.strategy import StrategyContext
-from rtvla.runtime.buffer import ActionBuffer
+from rtvla.plugins.factory import build_policy, build_robot, build_strategy
 from rtvla.runtime.collector import Collector
+from rtvla.runtime.delay import DelayEstimator
 from rtvla.runtime.executor import (
     BackendRecipe,
     InlineRunner,
@@ -29,13 +32,11 @@ from rtvla.runtime.executor import (
     Runner,
     ThreadRunner,
 )
-from rtvla.runtime.factory import build_policy, build_robot, build_strategy
 from rtvla.runtime.inference import InferenceLoop
-from rtvla.runtime.latency import DelayEstimator, ModelLatency
+from rtvla.runtime.model_latency import ModelLatency
 from rtvla.runtime.publisher import Publisher
-from rtvla.runtime.scheduling import current_scheduling, make_loop_realtime, restore_scheduling
 from rtvla.runtime.stats import EpisodeResult, RunStats
-from rtvla.runtime.ticks import TickGrid
+from rtvla.scheduling import current_scheduling, make_loop_realtime, restore_scheduling
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.agent")
@@ -175,7 +176,9 @@ class Agent:
             if self.config.status.enabled:
                 from rtvla.status.server import StatusServer
 
-                status = StatusServer(self, self.config.status.host, self.config.status.port)
+                status = StatusServer(
+                    self.status_document, self.config.status.host, self.config.status.port
+                )
                 self.status_url = await status.start()
                 self.trace.event("status_server", url=self.status_url)
                 log.info("status server", url=self.status_url)
@@ -327,6 +330,10 @@ class Agent:
                             await p
         finally:
             timer.close()
+
+    def status_document(self) -> dict:
+        """The run summary as it stands now, with the live buffer depth."""
+        return {**self.summary(), "buffer_depth": len(self.buffer)}
 
     def summary(self) -> dict:
         snap = self.stats.snapshot()

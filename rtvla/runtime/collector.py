@@ -8,9 +8,9 @@ from dataclasses import replace
 import structlog
 
 from rtvla.clock.base import Clock
+from rtvla.core.types import Observation
 from rtvla.interfaces.robot import Robot
 from rtvla.runtime.stats import RunStats
-from rtvla.runtime.types import Observation
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.collector")

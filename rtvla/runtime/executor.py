@@ -22,10 +22,10 @@ from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 
 from rtvla.clock.base import Clock
+from rtvla.core.types import PolicyReply, PolicyRequest
 from rtvla.interfaces.policy import PolicyBackend, PolicySpec
-from rtvla.runtime.latency import ModelLatency
-from rtvla.runtime.scheduling import lower_priority, make_thread_normal
-from rtvla.runtime.types import PolicyReply, PolicyRequest
+from rtvla.runtime.model_latency import ModelLatency
+from rtvla.scheduling import lower_priority, make_thread_normal
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ class BackendRecipe:
     spec: PolicySpec
 
     def build(self) -> PolicyBackend:
-        from rtvla.runtime.factory import build_policy
+        from rtvla.plugins.factory import build_policy
 
         return build_policy(
             self.policy, self.policy_params, self.sampler, self.sampler_params, self.spec

@@ -8,14 +8,14 @@ import numpy as np
 import structlog
 
 from rtvla.clock.base import Clock
+from rtvla.core.buffer import ActionBuffer
+from rtvla.core.ticks import TickGrid
+from rtvla.core.types import Chunk, PolicyRequest
 from rtvla.interfaces.strategy import Strategy
-from rtvla.runtime.buffer import ActionBuffer
 from rtvla.runtime.collector import Collector
+from rtvla.runtime.delay import DelayEstimator
 from rtvla.runtime.executor import Runner
-from rtvla.runtime.latency import DelayEstimator
 from rtvla.runtime.stats import RunStats
-from rtvla.runtime.ticks import TickGrid
-from rtvla.runtime.types import Chunk, PolicyRequest
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.inference")

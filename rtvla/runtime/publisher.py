@@ -6,13 +6,13 @@ import numpy as np
 import structlog
 
 from rtvla.clock.base import Clock
+from rtvla.core.buffer import ActionBuffer
+from rtvla.core.ticks import TickGrid
+from rtvla.core.types import PublishedAction
 from rtvla.interfaces.robot import Robot
 from rtvla.interfaces.strategy import Strategy
-from rtvla.runtime.buffer import ActionBuffer
 from rtvla.runtime.collector import Collector
 from rtvla.runtime.stats import RunStats
-from rtvla.runtime.ticks import TickGrid
-from rtvla.runtime.types import PublishedAction
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.publisher")

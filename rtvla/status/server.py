@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 from aiohttp import web
 
 from rtvla.status.metrics import prometheus_text
 
-if TYPE_CHECKING:
-    from rtvla.runtime.agent import Agent
-
-
-def status_document(agent: Agent) -> dict:
-    """The run summary as it stands now, with the live buffer depth."""
-    return {**agent.summary(), "buffer_depth": len(agent.buffer)}
+StatusSource = Callable[[], dict]
 
 
 class StatusServer:
-    def __init__(self, agent: Agent, host: str, port: int) -> None:
-        self.agent = agent
+    """Serves whatever `document()` returns; it knows nothing of the agent that provides it."""
+
+    def __init__(self, document: StatusSource, host: str, port: int) -> None:
+        self.document = document
         self.host = host
         self.port = port
         self._runner: web.AppRunner | None = None
@@ -35,10 +31,10 @@ class StatusServer:
         return web.Response(text="ok\n")
 
     async def _status(self, request: web.Request) -> web.Response:
-        return web.json_response(status_document(self.agent))
+        return web.json_response(self.document())
 
     async def _metrics(self, request: web.Request) -> web.Response:
-        text = prometheus_text(status_document(self.agent))
+        text = prometheus_text(self.document())
         return web.Response(text=text, content_type="text/plain", charset="utf-8")
 
     async def start(self) -> str:

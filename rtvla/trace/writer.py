@@ -17,7 +17,7 @@ import numpy as np
 import orjson
 import yaml
 
-from rtvla.runtime.types import Chunk, Observation, PublishedAction
+from rtvla.core.types import Chunk, Observation, PublishedAction
 
 TRACE_FILES = {
     "observations": "observations.jsonl",

@@ -1,6 +1,6 @@
 """Training the flow policy: data windows, objectives' loop, checkpoints."""
 
-from rtvla.training.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
+from rtvla.model.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 from rtvla.training.config import TrainConfig
 from rtvla.training.data import InMemoryEpisodes, TrainBatch, WindowSampler
 from rtvla.training.trainer import Trainer, TrainResult

@@ -15,17 +15,17 @@ from tqdm import tqdm
 
 from rtvla.interfaces.base import validate_params
 from rtvla.interfaces.objective import Objective
-from rtvla.model.normalize import Normalizer
-from rtvla.model.policy import FlowPolicyModel
-from rtvla.plugins.registry import load_plugin
-from rtvla.runtime.factory import build_sampler
-from rtvla.training.checkpoint import (
+from rtvla.model.checkpoint import (
     Checkpoint,
     CheckpointError,
     git_revision,
     load_checkpoint,
     save_checkpoint,
 )
+from rtvla.model.normalize import Normalizer
+from rtvla.model.policy import FlowPolicyModel
+from rtvla.plugins.factory import build_sampler
+from rtvla.plugins.registry import load_plugin
 from rtvla.training.config import TrainConfig
 from rtvla.training.data import (
     EpisodeSource,

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from rtvla.core.buffer import ActionBuffer
+from rtvla.core.types import Chunk, Contribution, Observation, RequestPlan
 from rtvla.interfaces.strategy import Strategy
-from rtvla.runtime.buffer import ActionBuffer
-from rtvla.runtime.types import Chunk, Contribution, Observation, RequestPlan
 
 
 class NaiveAsyncParams(BaseModel):

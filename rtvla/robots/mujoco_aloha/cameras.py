@@ -22,6 +22,7 @@ import numpy as np
 
 from rtvla.robots.delays import DelaySpec
 from rtvla.robots.mujoco_aloha.render_worker import ProcessRenderer, SceneKey
+from rtvla.robots.mujoco_aloha.renderer import FrameRenderer
 
 PREROLL_FRAMES = 3
 
@@ -35,35 +36,6 @@ class Frame:
     qpos: np.ndarray
     image: np.ndarray | None = None
     ready: threading.Event = field(default_factory=threading.Event)
-
-
-class FrameRenderer:
-    """Renders frames of one model; owns a GL context, so use it from one thread only."""
-
-    def __init__(self, model: mujoco.MjModel, width: int, height: int) -> None:
-        self.model = model
-        self.data = mujoco.MjData(model)
-        try:
-            self.renderer = mujoco.Renderer(model, height=height, width=width)
-        except Exception as exc:  # missing EGL/OSMesa libraries, too large a framebuffer
-            raise RuntimeError(
-                f"cannot create a {width}x{height} MuJoCo renderer with MUJOCO_GL="
-                f"{os.environ.get('MUJOCO_GL')!r} ({exc}); install libegl1 libgl1-mesa-dri "
-                "libegl-mesa0, or run with cameras: [] (state only)"
-            ) from exc
-        flags = self.renderer.scene.flags
-        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0  # shadows and reflections cost ~10x on a CPU
-        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-
-    def render(self, qpos: np.ndarray, camera: str) -> np.ndarray:
-        self.data.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_camlight(self.model, self.data)
-        self.renderer.update_scene(self.data, camera=camera)
-        return self.renderer.render()
-
-    def close(self) -> None:
-        self.renderer.close()
 
 
 class CameraRig:

@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from rtvla.core.types import Observation
 from rtvla.interfaces.robot import EpisodeStatus, Robot, RobotContext, RobotSpec
 from rtvla.robots.mujoco_aloha.cameras import CameraRig
 from rtvla.robots.mujoco_aloha.latency import LatencyChain
@@ -33,7 +34,6 @@ from rtvla.robots.mujoco_aloha.render_worker import SceneKey
 from rtvla.robots.mujoco_aloha.scene import JOINT_NAMES
 from rtvla.robots.mujoco_aloha.sim import SimCore
 from rtvla.robots.mujoco_aloha.tasks import TASKS, get_task
-from rtvla.runtime.types import Observation
 
 DEFAULT_CAMERAS = ["top", "left_wrist", "right_wrist"]
 

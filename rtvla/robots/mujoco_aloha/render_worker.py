@@ -30,7 +30,7 @@ def _serve(conn, key: SceneKey, width: int, height: int, nice: int) -> None:
     with contextlib.suppress(OSError):
         os.nice(nice)
     try:
-        from rtvla.robots.mujoco_aloha.cameras import FrameRenderer
+        from rtvla.robots.mujoco_aloha.renderer import FrameRenderer
         from rtvla.robots.mujoco_aloha.tasks import get_task
 
         model = get_task(key.task).build_model(key.condition, key.offscreen_samples)

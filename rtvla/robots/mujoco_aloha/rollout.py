@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rtvla.clock.virtual import VirtualClock
+from rtvla.core.types import Observation
 from rtvla.interfaces.robot import RobotContext
 from rtvla.robots.mujoco_aloha.driver import MujocoAlohaParams, MujocoAlohaRobot
 from rtvla.robots.mujoco_aloha.experts import CONTROL_HZ, ExpertPlanner, expert_rng
 from rtvla.robots.mujoco_aloha.scene import START_ACTION
-from rtvla.runtime.types import Observation
 
 # A controller maps (episode time of the tick, observation) to a 14-D action.
 Controller = Callable[[float, Observation], np.ndarray]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtvla.runtime.types import BufferedAction, Contribution
+from rtvla.core.types import BufferedAction, Contribution
 
 
 class StaleTickError(ValueError):
