@@ -151,12 +151,27 @@ def open_dataset(
 
 
 @dataclass
+class FutureWindows:
+    """Windows `future_ticks` = E longer than H, for offset augmentation (VLASH): actions
+    a[t : t+H+E] (normalized, masked past the episode end) and, per j < E, the state input
+    with the robot state replaced by the commanded action a[t+j] (normalized as state)."""
+
+    actions: torch.Tensor  # (B, H + E, D)
+    mask: torch.Tensor  # (B, H + E) bool
+    states: torch.Tensor  # (B, E, S)
+
+    def to(self, device: torch.device | str) -> FutureWindows:
+        return FutureWindows(self.actions.to(device), self.mask.to(device), self.states.to(device))
+
+
+@dataclass
 class TrainBatch:
     """What objectives see: the prefix inputs and the normalized target chunk with its mask."""
 
     prefix: PrefixInputs
     actions: torch.Tensor  # (B, H, D) normalized
     action_mask: torch.Tensor  # (B, H) bool, False past the episode end
+    future: FutureWindows | None = None  # only when the sampler's future_ticks > 0
 
     @property
     def batch_size(self) -> int:
@@ -164,12 +179,17 @@ class TrainBatch:
 
     def to(self, device: torch.device | str) -> TrainBatch:
         return TrainBatch(
-            self.prefix.to(device), self.actions.to(device), self.action_mask.to(device)
+            self.prefix.to(device),
+            self.actions.to(device),
+            self.action_mask.to(device),
+            None if self.future is None else self.future.to(device),
         )
 
 
 class WindowSampler:
     """All (episode, frame) windows of some episodes, packed flat for fast gathering."""
+
+    future_ticks: int = 0  # > 0: batches carry `FutureWindows` (set by the trainer)
 
     def __init__(
         self,
@@ -263,7 +283,26 @@ class WindowSampler:
             prompt_mask=self.prompt_mask[frames],
             images={c: v[frames] for c, v in self.images.items()},
         )
-        return TrainBatch(prefix, self.action[idx], valid)
+        batch = TrainBatch(prefix, self.action[idx], valid)
+        if self.future_ticks:
+            batch.future = self.future_windows(frames)
+        return batch
+
+    def future_windows(self, frames: torch.Tensor) -> FutureWindows:
+        """The longer windows of `FutureWindows` (the robot state must be the first
+        `action_dim` values of the state input: observation.state first, same units)."""
+        e, h, dim = self.future_ticks, self.config.horizon, self.config.action_dim
+        if self.state_features[0] != STATE:
+            raise ValueError(f"future windows need {STATE} first in {self.state_features}")
+        end = self._frame_end[frames].view(-1, 1)
+        idx = frames.view(-1, 1) + torch.arange(h + e).view(1, -1)
+        valid = idx < end
+        actions = self.action[torch.minimum(idx, end - 1)]
+        n = self.normalizer
+        commanded = n.unaction(actions[:, :e])
+        states = self.state[frames].unsqueeze(1).repeat(1, e, 1)
+        states[..., :dim] = (commanded - n.state_mean[:dim]) / n.state_std[:dim]
+        return FutureWindows(actions, valid, states)
 
     def sample(self, batch_size: int, generator: torch.Generator) -> TrainBatch:
         return self.batch(torch.randint(0, self.num_frames, (batch_size,), generator=generator))

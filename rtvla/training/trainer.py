@@ -93,6 +93,8 @@ class Trainer:
         features = c.dataset.state_features
         self.normalizer = Normalizer.from_stats(state_stats(self.source.stats, features))
         self.train_data = WindowSampler(self.source, train_eps, c.model, self.normalizer, features)
+        # an objective may ask for longer windows (VLASH's offset augmentation)
+        self.train_data.future_ticks = int(getattr(self.objective, "future_ticks", 0))
         val_data = WindowSampler(self.source, val_eps, c.model, self.normalizer, features)
         self.val_batches = [
             b.to(self.device)
