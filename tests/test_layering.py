@@ -19,6 +19,7 @@ LAYERS = {
     "scheduling": 1,
     "flow": 2,
     "interfaces": 2,
+    "wire": 2,
     "trace": 3,
     "plugins": 3,
     "model": 4,

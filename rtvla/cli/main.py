@@ -7,9 +7,17 @@ import sys
 from collections.abc import Sequence
 
 from rtvla import __version__
-from rtvla.cli import collect_cmd, config_cmd, offline_cmd, plugins_cmd, run_cmd, train_cmd
+from rtvla.cli import (
+    collect_cmd,
+    config_cmd,
+    offline_cmd,
+    plugins_cmd,
+    run_cmd,
+    serve_cmd,  # the policy server
+    train_cmd,
+)
 
-COMMANDS = [run_cmd, config_cmd, plugins_cmd, train_cmd, offline_cmd, collect_cmd]
+COMMANDS = [run_cmd, config_cmd, plugins_cmd, train_cmd, offline_cmd, collect_cmd, serve_cmd]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,63 @@
+"""Run a serve config: build the backend once, start the websocket (and shm) servers."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+
+import structlog
+
+from rtvla.interfaces.policy import PolicyBackend
+from rtvla.serve.config import ServeConfig
+from rtvla.serve.service import PolicyService
+from rtvla.serve.shm_server import ShmServer
+from rtvla.serve.ws_server import WsServer
+
+log = structlog.get_logger("rtvla.serve")
+
+
+class PolicyServer:
+    """One model behind every transport the config names."""
+
+    def __init__(
+        self, config: ServeConfig, backend: PolicyBackend | None = None, inline: bool = False
+    ) -> None:
+        self.config = config
+        self.service = PolicyService(config, backend)
+        self.inline = inline
+        self.ws = WsServer(
+            self.service, config.host, config.port, config.api_key, config.max_frame_bytes
+        )
+        self.shm = (
+            ShmServer(self.service, config.shm, config.max_frame_bytes) if config.shm else None
+        )
+        self.urls: list[str] = []
+
+    async def start(self) -> list[str]:
+        await self.service.start(inline=self.inline)
+        self.urls = [await self.ws.start()]
+        if self.shm is not None:
+            self.urls.append(await self.shm.start())
+        return self.urls
+
+    async def stop(self) -> None:
+        if self.shm is not None:
+            await self.shm.stop()
+        await self.ws.stop()
+        await self.service.stop()
+
+    async def serve_forever(self, ready=None) -> None:
+        urls = await self.start()
+        log.info("serving", urls=urls, policy=self.config.policy.name)
+        if ready is not None:
+            ready(urls)
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, stop.set)
+        try:
+            await stop.wait()
+        finally:
+            await self.stop()

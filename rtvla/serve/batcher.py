@@ -1,0 +1,132 @@
+"""The request queue in front of the model: windowed batching in fair order.
+
+Each connection's requests wait in its own FIFO. A batch takes at most one request per
+connection per round, connections ordered by the age of their oldest waiting request, so a
+client that sends fast cannot starve the others. A batch leaves when it is full, when every
+connected client has a request waiting (a lone robot never waits for the window), or when
+the oldest request has waited `window_s`. The model runs in one worker thread (or inline), so
+the event loop keeps reading, validating and answering while it computes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+from rtvla.serve.engine import Engine, Outcome
+from rtvla.serve.requests import ParsedRequest
+
+
+@dataclass
+class _Waiting:
+    parsed: ParsedRequest
+    future: asyncio.Future
+    enqueued: float = field(default_factory=time.perf_counter)
+
+
+class Batcher:
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        window_s: float,
+        max_batch: int,
+        clients: Callable[[], int],
+        inline: bool = False,
+    ) -> None:
+        self.engine = engine
+        self.window_s = window_s
+        self.max_batch = max_batch
+        self.clients = clients
+        self.inline = inline
+        self._queues: dict[int, deque[_Waiting]] = {}
+        self._wake = asyncio.Event()
+        self._pool = None if inline else ThreadPoolExecutor(1, thread_name_prefix="rtvla-serve")
+        self._task: asyncio.Task | None = None
+        self.batches = 0
+        self.batch_sizes: list[int] = []
+
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run(), name="rtvla-batcher")
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        for q in self._queues.values():
+            for w in q:
+                if not w.future.done():
+                    w.future.set_exception(ConnectionError("server stopping"))
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+
+    async def submit(self, conn_id: int, parsed: ParsedRequest) -> tuple[Outcome, float]:
+        """Queue one request; returns its outcome and how long it waited (seconds)."""
+        waiting = _Waiting(parsed, asyncio.get_running_loop().create_future())
+        self._queues.setdefault(conn_id, deque()).append(waiting)
+        self._wake.set()
+        return await waiting.future
+
+    def drop(self, conn_id: int) -> None:
+        """A connection went away: its waiting requests are cancelled."""
+        for w in self._queues.pop(conn_id, ()):
+            w.future.cancel()
+
+    def _pending(self) -> int:
+        return sum(len(q) for q in self._queues.values())
+
+    def _oldest(self) -> float | None:
+        heads = [q[0].enqueued for q in self._queues.values() if q]
+        return min(heads) if heads else None
+
+    def _take(self) -> list[_Waiting]:
+        batch: list[_Waiting] = []
+        while len(batch) < self.max_batch:
+            heads = sorted((q[0].enqueued, cid) for cid, q in self._queues.items() if q)
+            if not heads:
+                break
+            for _, cid in heads[: self.max_batch - len(batch)]:
+                batch.append(self._queues[cid].popleft())
+        for cid in [cid for cid, q in self._queues.items() if not q]:
+            del self._queues[cid]
+        return batch
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            oldest = self._oldest()
+            if oldest is None:
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            waiting_clients = sum(1 for q in self._queues.values() if q)
+            full = self._pending() >= self.max_batch or waiting_clients >= self.clients()
+            remaining = oldest + self.window_s - time.perf_counter()
+            if not full and remaining > 0:
+                self._wake.clear()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._wake.wait(), remaining)
+                continue
+            batch = [w for w in self._take() if not w.future.done()]
+            if not batch:
+                continue
+            started = time.perf_counter()
+            items = [w.parsed for w in batch]
+            try:
+                if self.inline:
+                    outcomes = self.engine.run(items)
+                else:
+                    outcomes = await loop.run_in_executor(self._pool, self.engine.run, items)
+            except Exception as exc:  # the engine reports per-request errors itself
+                outcomes = [Outcome(error=f"{type(exc).__name__}: {exc}") for _ in batch]
+            self.batches += 1
+            self.batch_sizes.append(len(batch))
+            for w, outcome in zip(batch, outcomes, strict=True):
+                if not w.future.done():
+                    w.future.set_result((outcome, started - w.enqueued))
