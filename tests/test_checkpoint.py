@@ -27,7 +27,7 @@ def test_round_trip_keeps_weights_normalization_and_provenance(tmp_path):
     assert ckpt.model_config == config
     assert ckpt.step == 7
     assert ckpt.train_config == {"note": "random weights for tests"}
-    assert ckpt.git_revision and len(ckpt.git_revision.split("-")[0]) == 40
+    assert ckpt.git_revision and len(ckpt.git_revision.split("+")[0]) == 40
     ref_norm = random_normalizer(config, seed=3)
     for key, value in ref_norm.state_dict().items():
         torch.testing.assert_close(ckpt.normalizer.state_dict()[key], value)

@@ -201,6 +201,11 @@ def test_episode_and_window_selection():
     )  # the split may not be this data's
     same = {"dataset": {"val_episodes": 1, "kind": "lerobot", "root": "d"}}
     assert select_episodes(cfg, [0, 1, 2, 3], same) == ([3], "last 1 (checkpoint val_episodes)")
+    # a checkpoint that records its held-out episodes (one per condition) is evaluated on them
+    recorded = select_episodes(cfg, [0, 1, 2, 3], same, held_out_episodes=[1, 3])
+    assert recorded == ([1, 3], "the checkpoint's held-out episodes")
+    other = {"dataset": {"val_episodes": 1, "kind": "lerobot", "root": "elsewhere"}}
+    assert select_episodes(cfg, [0, 1, 2, 3], other, held_out_episodes=[1, 3])[0] == [3]
     with pytest.raises(ValueError, match="no held-out episodes"):
         select_episodes(cfg, [0, 1], {})
     cfg = cfg.model_copy(update={"episodes": [1, 7]})

@@ -158,7 +158,10 @@ def test_train_cli_writes_a_checkpoint(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "steps/s" in out and "checkpoint:" in out
     assert load_checkpoint(tmp_path / "out" / "last.pt").step == 4
-    assert main(["train", path, "--steps", "6", "--resume", "auto", "--no-progress"]) == 0
+    longer = ["train", path, "--steps", "6", "--resume", "auto", "--no-progress"]
+    assert main(longer) == 2  # more steps reshape the cosine schedule: not the same run
+    assert "steps: 4 != 6" in capsys.readouterr().err
+    assert main([*longer, "--fine-tune"]) == 0
     assert load_checkpoint(tmp_path / "out" / "last.pt").step == 6
 
 

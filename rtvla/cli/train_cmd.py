@@ -22,6 +22,12 @@ def add_parser(sub) -> None:
         metavar="CKPT",
         help="continue from a checkpoint ('auto': OUT_DIR/last.pt if it exists)",
     )
+    p.add_argument(
+        "--fine-tune",
+        action="store_true",
+        help="with --resume: continue although the data or run-defining config changed "
+        "(deliberate fine-tuning; new data gets its own normalization stats)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=handle)
 
@@ -47,11 +53,13 @@ def handle(args: argparse.Namespace) -> int:
     from rtvla.training.trainer import Trainer
 
     resume = args.resume
+    if args.fine_tune and resume is None:
+        return fail("--fine-tune needs --resume CKPT (to start from weights, set init_from)")
     if resume == "auto":
         last = Path(config.out_dir) / "last.pt"
         resume = last if last.exists() else None
     try:
-        trainer = Trainer(config, resume=resume)
+        trainer = Trainer(config, resume=resume, fine_tune=args.fine_tune)
     except (CheckpointError, PluginError, ParamsError, ValueError, FileNotFoundError) as exc:
         return fail(str(exc))
     print(

@@ -52,9 +52,13 @@ class OfflineResult:
 
 
 def select_episodes(
-    config: OfflineConfig, available: Sequence[int], train_config: dict[str, Any]
+    config: OfflineConfig,
+    available: Sequence[int],
+    train_config: dict[str, Any],
+    held_out_episodes: Sequence[int] | None = None,
 ) -> tuple[list[int], str]:
-    """The held-out episodes and how they were chosen."""
+    """The held-out episodes and how they were chosen (`held_out_episodes`: the validation
+    episodes a checkpoint records, used when neither episodes nor held_out is set)."""
     available = [int(i) for i in available]
     if config.episodes is not None:
         missing = [i for i in config.episodes if i not in set(available)]
@@ -66,6 +70,15 @@ def select_episodes(
         return sorted(set(config.episodes)), "episodes"
     n = config.held_out
     how = "held_out"
+    trained_root = (train_config.get("dataset") or {}).get("root")
+    if (
+        n is None
+        and held_out_episodes
+        and trained_root
+        and Path(trained_root).resolve() == Path(config.dataset).resolve()
+        and set(held_out_episodes) <= set(available)
+    ):
+        return sorted(int(i) for i in held_out_episodes), "the checkpoint's held-out episodes"
     if n is None:
         trained_on = train_config.get("dataset") or {}
         n = trained_on.get("val_episodes")
@@ -150,7 +163,7 @@ class OfflineEvaluator:
                 f"actions_per_window={c.actions_per_window} exceeds the chunk length {mc.horizon}"
             )
         self.episodes, self.episode_selection = select_episodes(
-            c, dataset.episode_indices, ckpt.train_config
+            c, dataset.episode_indices, ckpt.train_config, ckpt.held_out_episodes
         )
         lengths = dict(zip(dataset.episode_indices, dataset.lengths.tolist(), strict=True))
         self.windows = select_windows({e: int(lengths[e]) for e in self.episodes}, c.windows)

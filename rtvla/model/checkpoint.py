@@ -7,8 +7,11 @@ state. Loading checks the format and, when asked, that the model config is the e
 
 from __future__ import annotations
 
+import hashlib
 import os
+import pickle
 import subprocess
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,24 +30,34 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used: missing, corrupt, or for another model shape."""
 
 
+def _git(cwd: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", *args], cwd=cwd, capture_output=True, timeout=10)
+
+
 def git_revision(path: Path | None = None) -> str | None:
-    """The commit of the code (with "-dirty" if tracked files changed), None outside git."""
+    """The commit of the code; with uncommitted changes, `<commit>+diff.<hash>`: a hash of
+    the diff of tracked files and of the untracked Python files, so two runs with the same
+    revision string ran the same code. None outside git."""
     cwd = str(path or Path(__file__).resolve().parent)
     try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5
-        )
+        rev = _git(cwd, "rev-parse", "HEAD")
         if rev.returncode != 0:
             return None
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=cwd,
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        suffix = "-dirty" if dirty.returncode == 0 and dirty.stdout.strip() else ""
-        return rev.stdout.strip() + suffix
+        commit = rev.stdout.decode().strip()
+        diff = _git(cwd, "diff", "HEAD", "--binary", "--no-color", "--no-ext-diff")
+        top = _git(cwd, "rev-parse", "--show-toplevel").stdout.decode().strip()
+        others = _git(top or cwd, "ls-files", "--others", "--exclude-standard", "-z", "--", "*.py")
+        untracked = sorted(p for p in others.stdout.decode().split("\0") if p)
+        if diff.returncode != 0 or (not diff.stdout.strip() and not untracked):
+            return commit
+        h = hashlib.sha256(diff.stdout)
+        for rel in untracked:
+            h.update(rel.encode() + b"\0")
+            try:
+                h.update((Path(top) / rel).read_bytes())
+            except OSError:
+                continue
+        return f"{commit}+diff.{h.hexdigest()[:16]}"
     except (OSError, subprocess.SubprocessError):
         return None
 
@@ -60,6 +73,8 @@ class Checkpoint:
     optimizer_state: dict[str, Any] | None = None
     generator_state: torch.Tensor | None = None
     metrics: dict[str, float] = field(default_factory=dict)
+    data_fingerprint: str | None = None  # hash of the raw training + validation frames
+    held_out_episodes: list[int] | None = None  # the validation episodes (dataset indices)
 
     @property
     def state_features(self) -> list[str]:
@@ -94,6 +109,8 @@ def save_checkpoint(path: str | Path, ckpt: Checkpoint) -> Path:
         "optimizer": ckpt.optimizer_state,
         "generator": ckpt.generator_state,
         "metrics": ckpt.metrics,
+        "data_fingerprint": ckpt.data_fingerprint,
+        "held_out_episodes": ckpt.held_out_episodes,
     }
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
@@ -110,9 +127,9 @@ def load_checkpoint(path: str | Path, expect: FlowModelConfig | None = None) -> 
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise CheckpointError(f"{path}: not a readable checkpoint: {exc}") from exc
+        raise CheckpointError(f"{path}: not a readable checkpoint: {describe_file(path)}") from exc
     if not isinstance(raw, dict) or raw.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not an rtvla flow checkpoint")
+        raise CheckpointError(f"{path}: not an rtvla flow checkpoint: {describe_payload(raw)}")
     if raw.get("version") != VERSION:
         raise CheckpointError(f"{path}: checkpoint version {raw.get('version')}, need {VERSION}")
     try:
@@ -138,4 +155,42 @@ def load_checkpoint(path: str | Path, expect: FlowModelConfig | None = None) -> 
         optimizer_state=raw.get("optimizer"),
         generator_state=raw.get("generator"),
         metrics=raw.get("metrics") or {},
+        data_fingerprint=raw.get("data_fingerprint"),
+        held_out_episodes=raw.get("held_out_episodes"),
     )
+
+
+def describe_file(path: Path) -> str:
+    """What a file torch cannot load safely is, in words (not torch's `weights_only` advice:
+    rtvla never unpickles arbitrary objects)."""
+    with open(path, "rb") as f:
+        head = f.read(8)
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+        if any(n.endswith("data.pkl") for n in names):
+            return (
+                "a torch.save file holding Python objects other than tensors and plain "
+                "containers (e.g. a whole pickled model or optimizer), not an rtvla checkpoint"
+            )
+        return f"a zip archive ({len(names)} entries), not a torch checkpoint"
+    if head[:1] == b"\x80" and head[1:2] and head[1] <= pickle.HIGHEST_PROTOCOL:
+        return "a legacy pickle file, not an rtvla checkpoint"
+    if head.startswith(b"PK") or not head:
+        return "an empty or truncated file"
+    if head.startswith(b"\x89HDF"):
+        return "an HDF5 file (e.g. a Keras model), not a torch checkpoint"
+    if head[:8].isascii() and b"\0" not in head:
+        return f"a text file starting {head.decode(errors='replace')!r}, not a torch checkpoint"
+    return "not a torch checkpoint (unrecognized contents)"
+
+
+def describe_payload(raw: Any) -> str:
+    """What a torch file that loaded holds instead of an rtvla checkpoint."""
+    if isinstance(raw, dict):
+        if raw and all(isinstance(v, torch.Tensor) for v in raw.values()):
+            return f"a bare state dict of {len(raw)} tensors (no model config or normalization)"
+        keys = sorted(str(k) for k in raw)[:8]
+        fmt = raw.get("format")
+        return f"a dict with keys {keys}" + (f", format {fmt!r}" if fmt is not None else "")
+    return f"a {type(raw).__name__}"

@@ -29,7 +29,12 @@ class DatasetConfig(Strict):
     kind: Literal["lerobot", "generated"] = "lerobot"
     root: str | None = Field(None, description="LeRobot dataset directory (kind: lerobot)")
     generated: GeneratedDataConfig = Field(default_factory=GeneratedDataConfig)
-    val_episodes: int = Field(2, ge=1, description="the last episodes, held out for validation")
+    val_episodes: int | None = Field(
+        None,
+        ge=1,
+        description="episodes held out for validation: the latest of each task condition in "
+        "turn (on cycled conditions, the last N); None: one per condition, at least two",
+    )
     state_features: list[str] = Field(
         default_factory=lambda: ["observation.state"],
         min_length=1,

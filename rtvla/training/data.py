@@ -9,10 +9,16 @@ holds generated or hand-made episodes the same way.
 that runs past its episode's end is padded with the last action and masked out of the loss.
 The model's state input is `state_features` concatenated (by default observation.state
 alone; e.g. plus observation.environment_state for a policy that sees object poses).
+
+The normalization statistics come from the training windows themselves (`WindowSampler` fits
+them when given no normalizer), never from the dataset's `stats.json`, which covers the
+held-out episodes too. `split_episodes` holds out the latest episodes of every task condition
+by episode index (`dataset.episode_indices`, which need not start at 0).
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -42,6 +48,27 @@ class EpisodeSource(Protocol):
     def stats(self) -> Mapping[str, Mapping[str, np.ndarray]]: ...
 
     def episode(self, i: int) -> dict[str, Any]: ...
+
+
+def episode_indices(source: EpisodeSource) -> list[int]:
+    """The indices `source.episode(i)` accepts (a LeRobot dataset's need not start at 0)."""
+    indices = getattr(source, "episode_indices", None)
+    return [int(i) for i in (indices if indices is not None else range(source.num_episodes))]
+
+
+def episode_condition(source: EpisodeSource, index: int) -> str:
+    """The episode's task condition: its `condition` metadata (what `rtvla collect` records),
+    else its task text, read from the metadata row when the source has one (no decoding)."""
+    meta = getattr(source, "episode_meta", None)
+    if meta is not None:
+        row = meta(index)
+        if row.get("condition") is not None:
+            return str(row["condition"])
+        tasks = row.get("tasks") or []
+        if len(tasks) > 0:
+            return str(tasks[0])
+    ep = source.episode(index)
+    return str(ep.get("condition") or ep.get("task", ""))
 
 
 def compute_stats(episodes: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
@@ -87,8 +114,16 @@ class InMemoryEpisodes:
     def stats(self) -> dict[str, dict[str, np.ndarray]]:
         return self._stats
 
+    @property
+    def episode_indices(self) -> list[int]:
+        return list(range(len(self._episodes)))
+
     def episode(self, i: int) -> dict[str, Any]:
         return self._episodes[i]
+
+    def episode_meta(self, i: int) -> dict[str, Any]:
+        ep = self._episodes[i]
+        return {"condition": ep.get("condition"), "tasks": [str(ep.get("task", ""))]}
 
 
 def state_stats(
@@ -139,8 +174,15 @@ class LeRobotSource:
     def stats(self) -> Mapping[str, Mapping[str, np.ndarray]]:
         return self.dataset.stats
 
+    @property
+    def episode_indices(self) -> list[int]:
+        return list(self.dataset.episode_indices)
+
     def episode(self, i: int) -> dict[str, Any]:
         return self.dataset.episode(i, keys=self.keys)
+
+    def episode_meta(self, i: int) -> dict[str, Any]:
+        return self.dataset.episode_meta(i)
 
 
 def open_dataset(
@@ -186,8 +228,19 @@ class TrainBatch:
         )
 
 
+def frame_stats(state: np.ndarray, action: np.ndarray) -> Normalizer:
+    """Mean/std of these (training) frames, in float64, as a `Normalizer`."""
+    s, a = np.asarray(state, dtype=np.float64), np.asarray(action, dtype=np.float64)
+    return Normalizer(s.mean(0), s.std(0), a.mean(0), a.std(0))
+
+
 class WindowSampler:
-    """All (episode, frame) windows of some episodes, packed flat for fast gathering."""
+    """All (episode, frame) windows of some episodes, packed flat for fast gathering.
+
+    With `normalizer=None` the normalization is fitted to these episodes' frames (use it for
+    the training episodes, then pass `.normalizer` to the held-out ones). `fingerprint` hashes
+    the raw frames, so a resumed run can tell whether it sees the same data.
+    """
 
     future_ticks: int = 0  # > 0: batches carry `FutureWindows` (set by the trainer)
 
@@ -196,14 +249,13 @@ class WindowSampler:
         source: EpisodeSource,
         episodes: Sequence[int],
         config: FlowModelConfig,
-        normalizer: Normalizer,
+        normalizer: Normalizer | None = None,
         state_features: Sequence[str] = (STATE,),
     ) -> None:
         if not episodes:
             raise ValueError("WindowSampler needs at least one episode")
         self.config = config
         self.state_features = list(state_features)
-        self.normalizer = normalizer
         self.tokenizer = ByteTokenizer(config.prompt_tokens)
         states, actions, images, prompt_ids, prompt_masks = (
             [],
@@ -255,17 +307,40 @@ class WindowSampler:
             offset += n
         if not lengths:
             raise ValueError("every selected episode is empty")
-        self.state = normalizer.state(torch.from_numpy(np.concatenate(states)))
-        self.action = normalizer.action(torch.from_numpy(np.concatenate(actions)))
+        self.raw_state = torch.from_numpy(np.concatenate(states))
+        self.raw_action = torch.from_numpy(np.concatenate(actions))
         self.images = {c: torch.cat(v) for c, v in images.items()}
         self.prompt_ids = torch.from_numpy(np.concatenate(prompt_ids))
         self.prompt_mask = torch.from_numpy(np.concatenate(prompt_masks))
+        self.fingerprint = self._fingerprint(lengths)
+        self.set_normalizer(
+            normalizer
+            if normalizer is not None
+            else frame_stats(self.raw_state.numpy(), self.raw_action.numpy())
+        )
         frame_episode = np.concatenate([np.full(n, k) for k, n in enumerate(lengths)])
         self._frame_end = torch.from_numpy(
             np.asarray(starts)[frame_episode] + np.asarray(lengths)[frame_episode]
         )
         self.num_frames = offset
         self.episodes = list(episodes)
+
+    def set_normalizer(self, normalizer: Normalizer) -> None:
+        """Normalize the windows with `normalizer` (e.g. a resumed checkpoint's)."""
+        self.normalizer = normalizer
+        self.state = normalizer.state(self.raw_state)
+        self.action = normalizer.action(self.raw_action)
+
+    def _fingerprint(self, lengths: Sequence[int]) -> str:
+        """A hash of the raw frames: states, actions, prompts, every 10th image."""
+        h = hashlib.blake2b(digest_size=16)
+        h.update(np.asarray(lengths, dtype=np.int64).tobytes())
+        for t in (self.raw_state, self.raw_action, self.prompt_ids, self.prompt_mask):
+            h.update(np.ascontiguousarray(t.numpy()).tobytes())
+        for cam in sorted(self.images):
+            h.update(cam.encode())
+            h.update(np.ascontiguousarray(self.images[cam][::10].numpy()).tobytes())
+        return h.hexdigest()
 
     def __len__(self) -> int:
         return self.num_frames
@@ -314,13 +389,41 @@ class WindowSampler:
         return [self.batch(frames[i : i + batch_size]) for i in range(0, count, batch_size)]
 
 
-def split_episodes(num_episodes: int, val_episodes: int) -> tuple[list[int], list[int]]:
-    """Train on the first episodes, validate on the last `val_episodes` (held out)."""
-    if num_episodes < 1:
+def split_episodes(
+    indices: Sequence[int], conditions: Sequence[str], val_episodes: int | None
+) -> tuple[list[int], list[int]]:
+    """Hold out the latest episodes of every condition, in turn (latest condition first), and
+    train on the rest: on episodes that cycle through the conditions this is the last
+    `val_episodes` episodes. `None`: one per condition, at least two.
+
+    `indices` are episode indices (not positions); `conditions` the task condition of each.
+    """
+    indices = [int(i) for i in indices]
+    if not indices:
         raise ValueError("the dataset has no episodes")
-    if val_episodes >= num_episodes:
+    if len(conditions) != len(indices):
+        raise ValueError(f"{len(conditions)} conditions for {len(indices)} episodes")
+    groups: dict[str, list[int]] = {}
+    for i, cond in sorted(zip(indices, conditions, strict=True)):
+        groups.setdefault(str(cond), []).append(i)
+    if val_episodes is None:
+        val_episodes = max(2, len(groups))
+    if val_episodes >= len(indices):
         raise ValueError(
-            f"val_episodes={val_episodes} leaves no training episodes out of {num_episodes}"
+            f"val_episodes={val_episodes} leaves no training episodes out of {len(indices)}"
         )
-    cut = num_episodes - val_episodes
-    return list(range(cut)), list(range(cut, num_episodes))
+    order = sorted(groups, key=lambda c: groups[c][-1], reverse=True)
+    # latest first, condition by condition; each condition's first episode only at the end
+    priority = [
+        groups[c][-1 - depth]
+        for depth in range(max(len(g) for g in groups.values()) - 1)
+        for c in order
+        if len(groups[c]) > depth + 1
+    ] + [groups[c][0] for c in order]
+    val = priority[:val_episodes]
+    held = set(val)
+    return [i for i in sorted(indices) if i not in held], sorted(val)
+
+
+def conditions_of(source: EpisodeSource, indices: Sequence[int]) -> list[str]:
+    return [episode_condition(source, i) for i in indices]

@@ -3,11 +3,13 @@ episodes, periodic checkpoints, exact resume."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import structlog
 import torch
@@ -22,7 +24,6 @@ from rtvla.model.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from rtvla.model.normalize import Normalizer
 from rtvla.model.policy import FlowPolicyModel
 from rtvla.plugins.factory import build_sampler
 from rtvla.plugins.registry import load_plugin
@@ -30,9 +31,10 @@ from rtvla.training.config import TrainConfig
 from rtvla.training.data import (
     EpisodeSource,
     WindowSampler,
+    conditions_of,
+    episode_indices,
     open_dataset,
     split_episodes,
-    state_stats,
 )
 from rtvla.training.evaluate import sampled_action_mse, validation_loss
 from rtvla.training.schedule import learning_rate
@@ -71,12 +73,63 @@ def build_objective(config: TrainConfig) -> Objective:
     return cls(validate_params(cls, config.objective.params, "objective.params"))
 
 
+# Config keys a resumed run may change: where and how it runs, not what it computes.
+RESUME_FREE_KEYS = (
+    "name",
+    "out_dir",
+    "checkpoint_every",
+    "log_every",
+    "device",
+    "torch_threads",
+    "progress",
+    "init_from",
+    "dataset.root",  # the data itself is compared by fingerprint
+    "validation.samplers",  # extra metrics only
+)
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        out.update(_flatten(v, key) if isinstance(v, dict) and v else {key: v})
+    return out
+
+
+def run_differences(saved: dict[str, Any], config: TrainConfig) -> list[str]:
+    """Keys of the training config that differ from a checkpoint's and change the run,
+    as "key: saved != now" (the model config is compared by `load_checkpoint`)."""
+    now = _flatten(config.model_dump(mode="json"))
+    try:  # keys added to the schema since the checkpoint was saved take their defaults
+        saved = TrainConfig.model_validate(saved).model_dump(mode="json")
+    except ValueError:
+        saved = json.loads(json.dumps(saved))
+    before = _flatten(saved)
+    free = (*RESUME_FREE_KEYS, "model")
+
+    def changes_run(key: str) -> bool:
+        return not any(key == f or key.startswith(f + ".") for f in free)
+
+    diffs = []
+    for key in sorted(set(now) | set(before)):
+        if changes_run(key) and now.get(key, "<unset>") != before.get(key, "<unset>"):
+            diffs.append(f"{key}: {before.get(key, '<unset>')!r} != {now.get(key, '<unset>')!r}")
+    return diffs
+
+
 class Trainer:
+    """One training run. `resume` continues a checkpoint exactly: it refuses a training config
+    or data that would change the run, unless `fine_tune` (deliberate fine-tuning: new data
+    then gets normalization stats of its own)."""
+
     def __init__(
         self,
         config: TrainConfig,
         source: EpisodeSource | None = None,
         resume: str | Path | None = None,
+        fine_tune: bool = False,
     ) -> None:
         self.config = config
         c = config
@@ -84,18 +137,42 @@ class Trainer:
             torch.set_num_threads(c.torch_threads)
         self.device = torch.device(c.device)
         self.out_dir = Path(c.out_dir)
+        ckpt = self._load_resume(resume) if resume is not None else None
+        if ckpt is not None and not fine_tune:
+            diffs = run_differences(ckpt.train_config, c)
+            if diffs:
+                raise CheckpointError(
+                    f"cannot resume from {resume}: the training config changed in ways that "
+                    "change the run (checkpoint != now): "
+                    + "; ".join(diffs)
+                    + ". Use the checkpoint's values, or pass --fine-tune to train on anyway"
+                )
         self.source = source if source is not None else build_source(c)
         self.objective = build_objective(c)
         self.val_samplers = {
             ref.name: build_sampler(ref.name, ref.params) for ref in c.validation.samplers
         }
-        train_eps, val_eps = split_episodes(self.source.num_episodes, c.dataset.val_episodes)
+        indices = episode_indices(self.source)
+        train_eps, val_eps = split_episodes(
+            indices, conditions_of(self.source, indices), c.dataset.val_episodes
+        )
+        self.held_out_episodes = val_eps
         features = c.dataset.state_features
-        self.normalizer = Normalizer.from_stats(state_stats(self.source.stats, features))
-        self.train_data = WindowSampler(self.source, train_eps, c.model, self.normalizer, features)
+        self.train_data = WindowSampler(self.source, train_eps, c.model, None, features)
         # an objective may ask for longer windows (VLASH's offset augmentation)
         self.train_data.future_ticks = int(getattr(self.objective, "future_ticks", 0))
-        val_data = WindowSampler(self.source, val_eps, c.model, self.normalizer, features)
+        val_data = WindowSampler(
+            self.source, val_eps, c.model, self.train_data.normalizer, features
+        )
+        self.data_fingerprint = hashlib.blake2b(
+            (self.train_data.fingerprint + val_data.fingerprint).encode(), digest_size=16
+        ).hexdigest()
+        self.normalizer = self.train_data.normalizer  # fitted on the training episodes only
+        if ckpt is not None:
+            self._check_data(ckpt, resume, fine_tune)
+        if self.normalizer is not self.train_data.normalizer:
+            self.train_data.set_normalizer(self.normalizer)
+            val_data.set_normalizer(self.normalizer)
         self.val_batches = [
             b.to(self.device)
             for b in val_data.fixed_batches(c.validation.windows, c.validation.batch_size)
@@ -113,10 +190,11 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(c.seed)
         self.step = 0
         self.best_val = math.inf
-        if resume is not None:
-            self._resume(resume)
+        if ckpt is not None:
+            self._resume(ckpt, resume)
         elif c.init_from:
             self._init_from(c.init_from)
+        self._drop_metrics_after(self.step)
 
     def _init_from(self, path: str | Path) -> None:
         try:
@@ -126,20 +204,61 @@ class Trainer:
         self.model.load_state_dict(ckpt.model_state)
         log.info("initialized weights", checkpoint=str(path), its_step=ckpt.step)
 
-    def _resume(self, path: str | Path) -> None:
+    def _load_resume(self, path: str | Path) -> Checkpoint:
         try:
             ckpt = load_checkpoint(path, expect=self.config.model)
         except CheckpointError as exc:
             raise CheckpointError(f"cannot resume: {exc}") from exc
         if ckpt.optimizer_state is None or ckpt.generator_state is None:
             raise CheckpointError(f"cannot resume from {path}: it holds weights only")
+        return ckpt
+
+    def _check_data(self, ckpt: Checkpoint, path: str | Path | None, fine_tune: bool) -> None:
+        """Same data: keep the checkpoint's normalizer (the weights were trained in it). New
+        data: refuse, or with `fine_tune` keep the stats just fitted to it."""
+        if ckpt.data_fingerprint is None:
+            log.warning(
+                "checkpoint records no data fingerprint: cannot check the data is the same",
+                checkpoint=str(path),
+            )
+        elif ckpt.data_fingerprint != self.data_fingerprint:
+            if not fine_tune:
+                raise CheckpointError(
+                    f"cannot resume from {path}: the training data changed (checkpoint data "
+                    f"{ckpt.data_fingerprint} != now {self.data_fingerprint}; held-out episodes "
+                    f"{ckpt.held_out_episodes} vs {self.held_out_episodes}). Pass --fine-tune to "
+                    "fine-tune on the new data (normalization stats are then recomputed)"
+                )
+            log.warning(
+                "fine-tuning on new data: normalization stats recomputed over its training "
+                "episodes (the checkpoint's are replaced)",
+                checkpoint=str(path),
+            )
+            return
+        self.normalizer = ckpt.normalizer
+
+    def _resume(self, ckpt: Checkpoint, path: str | Path | None) -> None:
         self.model.load_state_dict(ckpt.model_state)
         self.optimizer.load_state_dict(ckpt.optimizer_state)
         self.generator.set_state(ckpt.generator_state)
-        self.normalizer = ckpt.normalizer
         self.step = ckpt.step
         self.best_val = ckpt.metrics.get("best_val_loss", math.inf)
         log.info("resumed", checkpoint=str(path), step=self.step)
+
+    def _drop_metrics_after(self, step: int) -> None:
+        """metrics.jsonl keeps only records up to `step`: steps a resumed (or restarted) run
+        computes again are logged once."""
+        path = self.out_dir / "metrics.jsonl"
+        if not path.exists():
+            return
+        kept = []
+        for line in path.read_text().splitlines():
+            try:
+                if int(json.loads(line).get("step", 0)) <= step:
+                    kept.append(line)
+            except (ValueError, AttributeError):
+                continue
+        path.write_text("".join(x + "\n" for x in kept))
 
     def checkpoint(self, metrics: dict[str, float] | None = None) -> Checkpoint:
         return Checkpoint(
@@ -152,6 +271,8 @@ class Trainer:
             optimizer_state=self.optimizer.state_dict(),
             generator_state=self.generator.get_state(),
             metrics={"best_val_loss": self.best_val, **(metrics or {})},
+            data_fingerprint=self.data_fingerprint,
+            held_out_episodes=list(self.held_out_episodes),
         )
 
     def validate(self) -> dict[str, float]:
@@ -211,12 +332,14 @@ class Trainer:
             computed += 1
             ema = m["loss"] if ema is None else 0.95 * ema + 0.05 * m["loss"]
             bar.update(1)
-            if self.step % c.log_every == 0 or self.step == end:
+            final = self.step == c.steps  # a partial run's end is not a validation point,
+            # so best.pt does not depend on how the run was split into resumed parts
+            if self.step % c.log_every == 0 or final:
                 bar.set_postfix(
                     loss=f"{ema:.4f}", lr=f"{m['lr']:.2e}", sps=f"{computed / compute_s:.1f}"
                 )
                 self._write_metrics({"step": self.step, **m})
-            if self.step % c.validation.every == 0 or self.step == end:
+            if self.step % c.validation.every == 0 or final:
                 vm = self.validate()
                 vm["steps_per_s"] = computed / compute_s
                 history.append(vm)
