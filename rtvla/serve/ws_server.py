@@ -88,9 +88,9 @@ class WsServer:
         return web.Response(text="OK\n")
 
     async def _websocket(self, request: web.Request) -> web.StreamResponse:
-        if self.api_key is not None:
-            if request.headers.get("Authorization", "") != f"Api-Key {self.api_key}":
-                return web.Response(status=401, text="missing or wrong API key\n")
+        auth = request.headers.get("Authorization", "")
+        if self.api_key is not None and auth != f"Api-Key {self.api_key}":
+            return web.Response(status=401, text="missing or wrong API key\n")
         ws = _Socket(max_msg_size=self.max_frame_bytes, compress=False, autoping=True)
         ws.limit = self.max_frame_bytes
         if not ws.can_prepare(request).ok:

@@ -11,6 +11,7 @@ length then msgpack (`rtvla.wire.codec`), bounded by `MAX_CONTROL_BYTES`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import mmap
 import os
 import struct
@@ -57,15 +58,11 @@ class Segment:
 
     def close(self) -> None:
         self.view.release()
-        try:
+        with contextlib.suppress(BufferError):  # a numpy view still exists: unmapped at exit
             self.map.close()
-        except BufferError:  # a numpy view still exists; the OS unmaps at exit
-            pass
         if self.owner:
-            try:
+            with contextlib.suppress(FileNotFoundError):
                 os.unlink(self.path)
-            except FileNotFoundError:
-                pass
 
 
 class ArenaWriter:
