@@ -10,7 +10,8 @@ Every metric (continuity, timing, calibration, the eval harness) reads runs thro
 - action records with `provenance` [{chunk, index, weight}] and `hold`; ticks where nothing was
   published either as an action record with `no_command: true` (or `kind: "no_command"`), or as
   a `no_command` event: both are kept out of the published series;
-- `rates.publish_hz` in config.yaml, an optional `time_scale` (top level or under `rates`).
+- `rates.publish_hz` in config.yaml, an optional `resample.time_scale` (or a top-level
+  `time_scale`).
 """
 
 from __future__ import annotations
@@ -118,8 +119,8 @@ class RunTrace:
 
     @property
     def time_scale(self) -> float:
-        rates = self.config.get("rates") or {}
-        value = self.config.get("time_scale", rates.get("time_scale"))
+        resample = self.config.get("resample") or {}
+        value = resample.get("time_scale", self.config.get("time_scale"))
         return 1.0 if value is None else float(value)
 
     @property
