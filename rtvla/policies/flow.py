@@ -114,7 +114,9 @@ class FlowPolicy(PolicyBackend):
         self.checkpoint = ckpt
         self.config = c
         self.normalizer = ckpt.normalizer
-        self.model = ckpt.build_model(self.device)
+        # frozen: inference never needs weight gradients, so a hook that differentiates the
+        # velocity w.r.t. x (RTC's VJP, under torch.enable_grad) builds no weight graph
+        self.model = ckpt.build_model(self.device).requires_grad_(False)
         self.tokenizer = ByteTokenizer(c.prompt_tokens)
         self.hooks = installed_hooks()
         self.features = type(self).features | {
@@ -214,6 +216,9 @@ class FlowPolicy(PolicyBackend):
 
     @torch.no_grad()
     def infer(self, request: PolicyRequest) -> PolicyReply:
+        """One chunk. Sampling runs under no_grad; a hook that needs d velocity / d x
+        wraps its call in `torch.enable_grad()` with x.requires_grad_() (see
+        `rtvla_methods.samplers.rtc`); the velocity function here is differentiable."""
         start = time.perf_counter()
         c = self.config
         plan = request.plan
