@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rtvla.core.ticks import TickGrid
+from rtvla.trace.check import check_run
 from tests.helpers import run_agent, trace
 
 DURATION = 4.0
@@ -21,8 +22,12 @@ def _check_common(run_dir, result):
     t = trace(run_dir)
     actions, chunks = t["actions"], _chunks_by_id(t["chunks"])
     ticks = [a["tick"] for a in actions]
-    # Rates achieved exactly, no tick published twice, none skipped.
-    assert len(actions) == DURATION * PUBLISH_HZ
+    assert check_run(run_dir) == []
+    # Rates achieved exactly, no tick published twice, none skipped; before the first chunk
+    # nothing is published (the kinematic robot names no safe hold).
+    s = result.summary
+    assert len(actions) + s["no_command_ticks"] == DURATION * PUBLISH_HZ == s["ticks_due"]
+    assert s["no_command_ticks"] <= 8
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
     assert len(t["observations"]) == DURATION * OBS_HZ
     grid = TickGrid(actions[0]["due"] - ticks[0] / PUBLISH_HZ, PUBLISH_HZ)
@@ -73,9 +78,8 @@ def test_naive_async_publishes_latest_chunk_for_each_tick(tmp_path):
     # Back-to-back inference with ~60 ms model time + ~26 ms feedback delay: d is 4-6 ticks.
     delays = [c["delay"] for c in ordered]
     assert min(delays) >= 3 and max(delays) <= 7
-    # Only the first ticks (before any chunk) are holds: async execution never stops.
-    holds = [a["tick"] for a in t["actions"] if a["hold"]]
-    assert holds == list(range(holds[0], holds[0] + len(holds))) and len(holds) <= 8
+    # Async execution never stops: no holds at all once the first chunk arrived.
+    assert not any(a["hold"] for a in t["actions"])
 
 
 def test_sync_stops_infers_and_executes_whole_prefix(tmp_path):
@@ -136,5 +140,7 @@ def test_misalignment_shows_in_trace(tmp_path):
     }
     run_agent(tmp_path / "true", duration_s=3.0, robot={"params": {**delay, "stamp": "true"}})
     run_agent(tmp_path / "naive", duration_s=3.0, robot={"params": {**delay, "stamp": "received"}})
-    assert _realized_speed(tmp_path / "true") > 0.95
+    # Not 1.0: each chunk restarts from the observed state, which trails the command by the
+    # robot's first-order lag (tau 5 ms), and the chunk's first action is due exactly at k0.
+    assert _realized_speed(tmp_path / "true") > 0.9
     assert _realized_speed(tmp_path / "naive") < 0.8

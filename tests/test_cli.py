@@ -37,13 +37,15 @@ def test_demo_config_runs_and_prints_summary(tmp_path):
     out = tmp_path / "run"
     res = rtvla("run", "configs/demo.yaml", "--no-status", "--out", str(out), "--duration", "3")
     assert res.returncode == 0, res.stderr
-    assert "ticks published 150" in res.stdout
+    assert "ticks due 150: published " in res.stdout
     assert "publish lateness" in res.stdout and "inference latency" in res.stdout
     for name in TRACE_FILES.values():
         assert (out / name).is_file()
     resolved = yaml.safe_load((out / "config.yaml").read_text())
     assert resolved["duration_s"] == 3.0
-    assert json.loads((out / "summary.json").read_text())["ticks_published"] == 150
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ticks_due"] == 150
+    assert summary["ticks_published"] + summary["no_command_ticks"] == 150
 
 
 def test_config_prints_resolved_config_with_overrides(tmp_path):

@@ -64,7 +64,8 @@ def test_scripted_policy_through_sampler_matches_its_target():
     plain = build_policy("scripted", {"horizon": 10}, None, None, spec)
     state = np.array([0.1, 0.2, -0.3, 0.05])
     req = PolicyRequest(0, state, {}, "", RequestPlan(delay=0, horizon=10), noise_seed=3)
-    np.testing.assert_allclose(policy.infer(req).actions, plain.target_chunk(state), atol=1e-9)
+    expected = plain.target_chunk(state, req.start_offset_s)
+    np.testing.assert_allclose(policy.infer(req).actions, expected, atol=1e-9)
 
 
 def test_agent_runs_third_party_strategy_and_sampler(tmp_path):
@@ -92,10 +93,10 @@ def test_strategy_needing_a_missing_backend_feature_is_refused(tmp_path):
     class NeedsGuidance(Strategy):
         requires = frozenset({"prefix_guidance"})
 
-        def plan(self, obs, start_tick, buffer, delay_estimate):
+        def plan(self, ctx):
             return RequestPlan(delay=0, horizon=1)
 
-        def merge(self, chunk, buffer):
+        def merge(self, chunk, staged):
             pass
 
     import rtvla.runtime.agent as agent_module
@@ -156,4 +157,7 @@ def test_inference_errors_are_counted_and_the_loop_goes_on(tmp_path, monkeypatch
     assert result.stop_reason == "duration" and result.error is None
     assert result.summary["errors"] == 1
     assert result.summary["chunks_received"] > 10
-    assert len(trace(tmp_path)["actions"]) == 150
+    assert result.summary["ticks_due"] == 150
+    failed = [r for r in trace(tmp_path)["requests"] if r.get("error")]
+    assert len(failed) == 1 and "CUDA out of memory" in failed[0]["error"]
+    assert failed[0]["chunk"] is None

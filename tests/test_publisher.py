@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
 from rtvla.clock.base import Timer
 from rtvla.clock.virtual import VirtualClock
 from rtvla.core.buffer import ActionBuffer
+from rtvla.core.history import PublishedHistory
 from rtvla.core.ticks import TickGrid
 from rtvla.interfaces.strategy import StrategyContext
 from rtvla.plugins.factory import build_strategy
@@ -38,8 +37,13 @@ class PausingClock(VirtualClock):
 
 
 class RecordingRobot:
+    """A driver that names a safe hold (its setpoint), so every tick gets a command."""
+
     def __init__(self) -> None:
         self.commands: list[float] = []
+
+    def safe_hold_command(self) -> np.ndarray:
+        return np.zeros(2)
 
     def command(self, value: np.ndarray, t: float) -> None:
         self.commands.append(t)
@@ -55,9 +59,9 @@ def run_publisher(pause_tick: int, pause_s: float, until: float = 1.0):
         clock=clock,
         grid=grid,
         buffer=buffer,
+        history=PublishedHistory(),
         strategy=strategy,
         robot=robot,
-        collector=SimpleNamespace(latest=None),
         trace=TraceWriter(None),
         stats=stats,
     )

@@ -46,16 +46,19 @@ def format_summary(s: dict) -> str:
         f"run {s['name']}: {s['clock']} clock, {s['clock_time_s']:.2f} s, "
         f"strategy {s['strategy']}, robot {s['robot']}, policy {s['policy']} "
         f"({s['runner']}), stopped: {s['stop_reason']}",
-        f"  ticks published {s['ticks_published']}, holds {s['holds']}, missed {s['missed_ticks']}",
+        f"  ticks due {s['ticks_due']}: published {s['ticks_published']} (holds {s['holds']}), "
+        f"missed {s['missed_ticks']}, no command {s['no_command_ticks']}, "
+        f"between episodes {s['between_episode_ticks']}",
         "  publish lateness ms: p50 {} p99 {} max {}".format(
             ms(s["publish_lateness_ms"], "p50"),
             ms(s["publish_lateness_ms"], "p99"),
             ms(s["publish_lateness_ms"], "max"),
         ),
-        "  inference latency ms: p50 {} p99 {}, chunks {}, errors {}".format(
+        "  inference latency ms: p50 {} p99 {}, chunks {} (rejected {}), errors {}".format(
             ms(s["inference_latency_ms"], "p50"),
             ms(s["inference_latency_ms"], "p99"),
             s["chunks_received"],
+            s["chunks_rejected"],
             s["errors"],
         ),
     ]

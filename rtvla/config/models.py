@@ -45,11 +45,38 @@ class RatesConfig(Strict):
 
 
 class DelayEstimateConfig(Strict):
-    """How strategies estimate the inference delay d (ticks) from recent realized delays."""
+    """How the inference delay d (ticks) is estimated before a request.
+
+    The expected round trip is `statistic` over the last `window` round trips plus `margin_ms`
+    (`initial_ms` before any reply); d counts from k0, so the observation's age is included.
+    """
 
     statistic: Literal["max", "mean", "median", "p90", "last"] = "max"
     window: int = Field(10, ge=1)
     initial_ms: float = Field(100.0, ge=0)
+    margin_ms: float = Field(0.0, ge=0)
+
+
+class InferenceConfig(Strict):
+    """How the inference loop treats failures and incomplete observations."""
+
+    max_consecutive_failures: int = Field(
+        5, ge=1, description="failed requests in a row that stop the episode"
+    )
+    error_backoff_s: float = Field(0.5, ge=0, description="wait after a failed request")
+    input_wait_s: float = Field(
+        2.0, gt=0, description="how long to wait for an observation with every required input"
+    )
+
+
+class ResampleConfig(Strict):
+    """How chunks move from the policy's action period onto the publish grid."""
+
+    method: Literal["linear", "spline"] = "linear"
+    gripper: Literal["hold", "nearest", "linear"] = "hold"
+    time_scale: float = Field(
+        1.0, gt=0, description="deliberate speed-up: actions play time_scale times faster"
+    )
 
 
 class ExecutorConfig(Strict):
@@ -104,6 +131,8 @@ class RunConfig(Strict):
     strategy: PluginRef
     sampler: PluginRef | None = None
     delay: DelayEstimateConfig = Field(default_factory=DelayEstimateConfig)
+    inference: InferenceConfig = Field(default_factory=InferenceConfig)
+    resample: ResampleConfig = Field(default_factory=ResampleConfig)
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
     realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
     trace: TraceConfig = Field(default_factory=TraceConfig)

@@ -77,6 +77,9 @@ class PolicyRequest:
     plan: RequestPlan
     noise_seed: int
     extras: dict[str, np.ndarray] = field(default_factory=dict)  # Observation.extras
+    # Seconds from the observation's stamp to the due time of the chunk's first tick k0:
+    # action i is due at stamp + start_offset_s + i * action_period.
+    start_offset_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -92,8 +95,14 @@ class PolicyReply:
 class Chunk:
     """A predicted chunk placed on the tick axis.
 
-    `start_tick` (k0) is the first tick after the observation's stamp; `ready_tick` is the first
-    tick that had not been published when the chunk arrived; `delay` = ready_tick - start_tick.
+    `actions` (M, D) is the chunk on the publish grid: index j is the policy's prediction for
+    tick `start_tick + j` (k0 = the first tick after the observation's stamp). When the policy's
+    action period differs from the publish period, the core resampled the policy's H actions
+    (`model_actions`) onto that grid; otherwise both are the same array.
+    `ready_tick` is the first tick that was neither due nor published when the chunk arrived
+    (a tick due exactly at the arrival time still counts as not yet due);
+    `delay` = ready_tick - start_tick. Where each action was actually placed is what the
+    strategy's staged writes say (the chunk trace records it), not something derived here.
     """
 
     chunk_id: int
@@ -104,6 +113,9 @@ class Chunk:
     ready_tick: int
     actions: np.ndarray
     plan: RequestPlan
+    model_actions: np.ndarray | None = None
+    action_period: float | None = None
+    publish_period: float | None = None
 
     @property
     def delay(self) -> int:
@@ -111,10 +123,22 @@ class Chunk:
 
     @property
     def horizon(self) -> int:
+        """Length on the publish grid (M)."""
         return int(self.actions.shape[0])
 
-    def tick_of(self, index: int) -> int:
+    @property
+    def end_tick(self) -> int:
+        """The first tick after the chunk's last prediction."""
+        return self.start_tick + self.horizon
+
+    def predicted_tick(self, index: int) -> int:
+        """The tick grid index `index` was predicted for (not necessarily where it was placed)."""
         return self.start_tick + index
+
+    def prediction_for(self, tick: int) -> np.ndarray | None:
+        """This chunk's prediction for `tick`, or None outside its span."""
+        j = tick - self.start_tick
+        return self.actions[j] if 0 <= j < self.horizon else None
 
 
 @dataclass(frozen=True)

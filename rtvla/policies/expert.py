@@ -4,7 +4,8 @@ It needs the MuJoCo robot's privileged observations (`robot.params.privileged: t
 initial object poses, the episode seed and condition (to plan the same demonstration
 `rtvla collect` records) and the episode time of the observation (to index the plan). The
 chunk for an observation stamped at episode time t holds the plan's actions for the ticks
-after t.
+after t,
+on the tick grid (their due times, from the request's `start_offset_s`).
 """
 
 from __future__ import annotations
@@ -47,6 +48,10 @@ class ExpertPolicy(PolicyBackend):
     def horizon(self) -> int:
         return self.params.horizon
 
+    @property
+    def required_inputs(self) -> frozenset[str]:
+        return frozenset(f"extra:{k}" for k in REQUIRED_EXTRAS)
+
     def _plan(self, condition: str, seed: int, object_init: np.ndarray) -> ExpertPlan:
         key = (condition, seed, object_init.tobytes())
         if key not in self._plans:
@@ -74,9 +79,12 @@ class ExpertPolicy(PolicyBackend):
             raise ValueError(f"condition_index {index} is not a condition of {self.task.name!r}")
         seed = int(np.asarray(ex["episode_seed"]).reshape(-1)[0])
         plan = self._plan(names[index], seed, np.asarray(ex["object_init"], dtype=np.float64))
+        # Episode time of the observation's stamp; action i is due on the tick grid at
+        # stamp + start_offset_s + i * h (k0 is the first tick after the stamp).
         t_obs = float(np.asarray(ex["episode_time"]).reshape(-1)[0])
+        t_first = t_obs + request.start_offset_s
         h = self.spec.control_period
-        actions = np.stack([plan.action_at(t_obs + (i + 1) * h) for i in range(self.horizon)])
+        actions = np.stack([plan.action_at(t_first + i * h) for i in range(self.horizon)])
         return PolicyReply(
             actions=actions, timing={"model_s": time.perf_counter() - start, "pre_s": 0.0}
         )

@@ -128,6 +128,21 @@ class FlowPolicy(PolicyBackend):
     def horizon(self) -> int:
         return self.config.horizon
 
+    @property
+    def action_period(self) -> float:
+        """1 / the training data's fps: a chunk's actions are that far apart in time."""
+        train = self.checkpoint.train_config or {}
+        fps = train.get("data_fps") or (train.get("dataset") or {}).get("fps") or 50.0
+        return 1.0 / float(fps)
+
+    @property
+    def required_inputs(self) -> frozenset[str]:
+        needs = {"state"} | {f"image:{cam}" for cam in self.config.cameras}
+        needs |= {
+            f"extra:{EXTRAS_OF_FEATURE[f]}" for f in self.state_features if f in EXTRAS_OF_FEATURE
+        }
+        return frozenset(needs)
+
     # --- conversion ----------------------------------------------------------------------
 
     def prefix_inputs(self, state: np.ndarray, images: dict, prompt: str) -> PrefixInputs:

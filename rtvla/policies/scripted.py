@@ -41,12 +41,15 @@ class ScriptedPolicy(PolicyBackend):
     def horizon(self) -> int:
         return self.params.horizon
 
-    def target_chunk(self, state: np.ndarray) -> np.ndarray:
+    def target_chunk(self, state: np.ndarray, start_offset_s: float | None = None) -> np.ndarray:
+        """The circle continued from `state`; action i is for `start_offset_s + i * dt` after
+        the observation (one period per action when no offset is given)."""
         p = self.params
         dt = self.spec.control_period
         state = np.asarray(state, dtype=np.float64)
         dim = self.spec.action_dim
-        steps = np.arange(1, p.horizon + 1) * dt
+        first = dt if start_offset_s is None else start_offset_s
+        steps = first + np.arange(p.horizon) * dt
         chunk = np.repeat(state[None, :dim], p.horizon, axis=0)
         omega = 2 * math.pi * p.frequency_hz
         for j in range(0, dim - 1, 2):
@@ -60,7 +63,7 @@ class ScriptedPolicy(PolicyBackend):
 
     def infer(self, request: PolicyRequest) -> PolicyReply:
         start = time.perf_counter()
-        target = self.target_chunk(request.state)
+        target = self.target_chunk(request.state, request.start_offset_s)
         if self.sampler is not None:
             rng = np.random.default_rng(request.noise_seed)
             noise = rng.standard_normal(target.shape)

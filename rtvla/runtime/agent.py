@@ -17,6 +17,8 @@ from rtvla.clock import make_clock
 from rtvla.clock.base import Clock
 from rtvla.config.models import RunConfig
 from rtvla.core.buffer import ActionBuffer
+from rtvla.core.history import PublishedHistory
+from rtvla.core.resample import grid_positions
 from rtvla.core.ticks import TickGrid
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.interfaces.robot import RobotContext
@@ -32,7 +34,8 @@ from rtvla.runtime.executor import (
     Runner,
     ThreadRunner,
 )
-from rtvla.runtime.inference import InferenceLoop
+from rtvla.runtime.ids import RunIds
+from rtvla.runtime.inference import EpisodeStop, InferenceLoop
 from rtvla.runtime.model_latency import ModelLatency
 from rtvla.runtime.publisher import Publisher
 from rtvla.runtime.stats import EpisodeResult, RunStats
@@ -78,6 +81,7 @@ class Agent:
         else:
             self.run_dir = None
         self.rng = np.random.default_rng(config.seed)
+        self.grid: TickGrid | None = None  # anchored when the run starts
         self.status_url: str | None = None
         self._stop: asyncio.Event | None = None  # created on the loop
         self._stop_reason = "completed"
@@ -106,12 +110,14 @@ class Agent:
             c.policy.name, c.policy.params, sampler_name, sampler_params, self.policy_spec
         )
         self.horizon = self.backend.horizon
-        self.grid = TickGrid(0.0, c.rates.publish_hz)  # re-anchored at start
         self.buffer = ActionBuffer(spec.action_dim)
+        self.history = PublishedHistory()
+        self.ids = RunIds()
+        # The real context (grid anchored at the run's start) is set in _build_loop.
         self.strategy = build_strategy(
             c.strategy.name,
             c.strategy.params,
-            StrategyContext(self.horizon, spec.action_dim, self.grid),
+            StrategyContext(self.horizon, spec.action_dim, TickGrid(0.0, c.rates.publish_hz)),
         )
         missing = self.strategy.requires - self.backend.features
         if missing:
@@ -217,11 +223,73 @@ class Agent:
             self.trace.close()
         return RunResult(self.run_dir, summary, self._stop_reason, self.error)
 
+    def _action_period(self) -> float:
+        """Seconds between a chunk's actions as published: the policy's own period (the
+        robot's control period if it names none), divided by a deliberate `time_scale`."""
+        declared = self.backend.action_period
+        period = declared if declared is not None else self.policy_spec.control_period
+        return period / self.config.resample.time_scale
+
+    def _build_loop(self, start: float) -> None:
+        """The run's tick grid and the three coroutines' objects, built once per run."""
+        c = self.config
+        spec = self.robot.spec
+        self.grid = TickGrid(start, c.rates.publish_hz)
+        action_period = self._action_period()
+        grid_horizon = len(grid_positions(self.horizon, action_period, self.grid.period))
+        self.strategy.ctx = StrategyContext(
+            grid_horizon, spec.action_dim, self.grid, self.horizon, action_period
+        )
+        self.collector = Collector(
+            self.robot, self.clock, c.rates.observation_hz, self.trace, self.stats
+        )
+        self.publisher = Publisher(
+            clock=self.clock,
+            grid=self.grid,
+            buffer=self.buffer,
+            history=self.history,
+            strategy=self.strategy,
+            robot=self.robot,
+            trace=self.trace,
+            stats=self.stats,
+        )
+        self.inference = InferenceLoop(
+            clock=self.clock,
+            grid=self.grid,
+            collector=self.collector,
+            strategy=self.strategy,
+            buffer=self.buffer,
+            history=self.history,
+            runner=self.runner,
+            estimator=DelayEstimator(c.delay),
+            rate_hz=c.rates.inference_hz,
+            horizon=self.horizon,
+            action_dim=spec.action_dim,
+            action_period=action_period,
+            resampling=c.resample,
+            gripper_dims=[i for i, n in enumerate(spec.joint_names) if "gripper" in n],
+            required_inputs=self.backend.required_inputs,
+            config=c.inference,
+            ids=self.ids,
+            seed=c.seed,
+            trace=self.trace,
+            stats=self.stats,
+        )
+        self.trace.event(
+            "timing",
+            stamp_rule=spec.stamp_rule,
+            publish_period=self.grid.period,
+            action_period=action_period,
+            policy_action_period=self.backend.action_period,
+            time_scale=c.resample.time_scale,
+            model_horizon=self.horizon,
+            grid_horizon=grid_horizon,
+        )
+
     async def _run_episodes(self) -> None:
         c = self.config
         start = self.clock.now() + (c.clock.start_delay_s if self.clock.kind == "real" else 0.0)
-        self.grid = TickGrid(start, c.rates.publish_hz)
-        self.strategy.ctx = StrategyContext(self.horizon, self.robot.spec.action_dim, self.grid)
+        self._build_loop(start)
         deadline = None if c.duration_s is None else start + c.duration_s
         episode = 0
         while not self._stop.is_set():
@@ -237,54 +305,29 @@ class Agent:
                 break
 
     async def _run_episode(self, episode: int, deadline: float | None) -> None:
-        c = self.config
-        seed = c.seed + episode
+        seed = self.config.seed + episode
         prompt = await self.robot.reset(episode, seed)
         self.trace.event("episode_start", episode=episode, seed=seed, prompt=prompt)
         self.buffer.clear()
+        self.history.clear()
         self.strategy.reset()
-        collector = Collector(
-            self.robot, self.clock, c.rates.observation_hz, self.trace, self.stats
-        )
-        collector.reset(episode)
-        publisher = Publisher(
-            clock=self.clock,
-            grid=self.grid,
-            buffer=self.buffer,
-            strategy=self.strategy,
-            robot=self.robot,
-            collector=collector,
-            trace=self.trace,
-            stats=self.stats,
-        )
-        publisher.reset(episode)
-        inference = InferenceLoop(
-            clock=self.clock,
-            grid=self.grid,
-            collector=collector,
-            strategy=self.strategy,
-            buffer=self.buffer,
-            runner=self.runner,
-            estimator=DelayEstimator(c.delay, c.rates.publish_hz),
-            rate_hz=c.rates.inference_hz,
-            action_dim=self.robot.spec.action_dim,
-            seed=seed,
-            trace=self.trace,
-            stats=self.stats,
-        )
-        inference.reset(episode)
-        self.collector, self.publisher, self.inference = collector, publisher, inference
+        self.collector.reset(episode)
+        self.publisher.reset(episode)
+        self.inference.reset(episode, seed)
         tasks = [
-            asyncio.create_task(collector.run(deadline), name="collector"),
-            asyncio.create_task(inference.run(), name="inference"),
-            asyncio.create_task(publisher.run(deadline), name="publisher"),
+            asyncio.create_task(self.collector.run(deadline), name="collector"),
+            asyncio.create_task(self.inference.run(), name="inference"),
+            asyncio.create_task(self.publisher.run(deadline), name="publisher"),
         ]
         end_reason = await self._supervise(tasks, deadline)
         for task in tasks:
             task.cancel()
         results = await asyncio.gather(*tasks, return_exceptions=True)
         for task, res in zip(tasks, results, strict=True):
-            if isinstance(res, Exception) and not isinstance(res, asyncio.CancelledError):
+            if isinstance(res, EpisodeStop):
+                self.trace.event("episode_stopped", reason=res.reason, detail=res.detail)
+                log.warning("episode stopped", reason=res.reason, detail=res.detail)
+            elif isinstance(res, Exception) and not isinstance(res, asyncio.CancelledError):
                 raise RuntimeError(f"{task.get_name()} failed: {res!r}") from res
         status = self.robot.episode_status()
         if status is not None:
@@ -310,7 +353,10 @@ class Agent:
                     return "duration"
                 for task in tasks:
                     if task.done():
-                        if task.exception() is not None:
+                        exc = task.exception()
+                        if isinstance(exc, EpisodeStop):
+                            return exc.reason
+                        if exc is not None:
                             self._stop_reason = "error"
                             return "error"
                         return "task_ended"
@@ -342,7 +388,7 @@ class Agent:
             {
                 "name": c.name,
                 "clock": self.clock.kind,
-                "clock_time_s": self.clock.now() - self.grid.t0,
+                "clock_time_s": self.clock.now() - self.grid.t0 if self.grid else 0.0,
                 "strategy": c.strategy.name,
                 "sampler": c.sampler.name if c.sampler else None,
                 "robot": c.robot.name,

@@ -1,4 +1,10 @@
-"""The publisher: one command per control tick, scheduled by absolute deadlines."""
+"""The publisher: one command per control tick, scheduled by absolute deadlines.
+
+Every tick of the run is accounted for exactly once: published (from the buffer, or a hold
+that repeats the last published command), missed (the loop woke too late), no command (nothing
+valid was ever sent this episode and the driver names no safe hold), or between episodes (the
+robot was being reset). A runtime never invents a command: no zeros, no state-as-command.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +13,11 @@ import structlog
 
 from rtvla.clock.base import Clock
 from rtvla.core.buffer import ActionBuffer
+from rtvla.core.history import PublishedHistory
 from rtvla.core.ticks import TickGrid
-from rtvla.core.types import PublishedAction
+from rtvla.core.types import Contribution, PublishedAction
 from rtvla.interfaces.robot import Robot
 from rtvla.interfaces.strategy import Strategy
-from rtvla.runtime.collector import Collector
 from rtvla.runtime.stats import RunStats
 from rtvla.trace.writer import TraceWriter
 
@@ -22,7 +28,8 @@ class Publisher:
     """Publishes tick k at t0 + k*h (never `sleep(h)`, so no drift) and records lateness.
 
     A wake-up later than the next tick's due time skips the ticks whose time has passed (they
-    are recorded as missed, never published late).
+    are recorded as missed, never published late). One publisher serves the whole run, so the
+    ticks between episodes are counted too.
     """
 
     def __init__(
@@ -31,50 +38,66 @@ class Publisher:
         clock: Clock,
         grid: TickGrid,
         buffer: ActionBuffer,
+        history: PublishedHistory,
         strategy: Strategy,
         robot: Robot,
-        collector: Collector,
         trace: TraceWriter,
         stats: RunStats,
     ) -> None:
         self.clock = clock
         self.grid = grid
         self.buffer = buffer
+        self.history = history
         self.strategy = strategy
         self.robot = robot
-        self.collector = collector
         self.trace = trace
         self.stats = stats
         self.last: PublishedAction | None = None
         self.episode = 0
-        self.next_tick: int | None = None
+        self.next_tick: int | None = None  # the first tick not yet accounted for
         self._hold_start = 0
+        self._no_command: tuple[int, int] | None = None  # (first, count) of the current run
 
     def reset(self, episode: int) -> None:
+        """A new episode: nothing published in it yet (the last episode's command is not
+        this one's: the robot was reset)."""
         self.episode = episode
         self.last = None
 
-    def _hold_value(self, tick: int) -> np.ndarray:
-        obs = self.collector.latest
-        state = obs.state if obs is not None else np.zeros(self.buffer.action_dim)
-        return np.asarray(self.strategy.hold(tick, self.last, state), dtype=np.float64)
+    # --- one tick ------------------------------------------------------------------------
 
-    def publish(self, tick: int) -> PublishedAction:
+    def _command_for(self, tick: int) -> tuple[np.ndarray, tuple[Contribution, ...], bool] | None:
         entry = self.buffer.take(tick)
         if entry is not None:
-            value, provenance, hold = entry.value, entry.provenance, False
-        else:
-            value, provenance, hold = self._hold_value(tick), (), True
+            return entry.value, entry.provenance, False
+        if self.last is not None:
+            value = np.asarray(self.strategy.hold(tick, self.last), dtype=np.float64)
+            return value, (), True
+        safe = self.robot.safe_hold_command()
+        if safe is not None:
+            self.trace.event("safe_hold", tick=tick, episode=self.episode)
+            return np.asarray(safe, dtype=np.float64), (), True
+        return None
+
+    def publish(self, tick: int) -> PublishedAction | None:
+        command = self._command_for(tick)
+        if command is None:
+            self._note_no_command(tick)
+            return None
+        self._flush_no_command()
+        value, provenance, hold = command
         published = self.clock.now()
         self.robot.command(value, published)
         action = PublishedAction(tick, self.grid.due(tick), published, value, provenance, hold)
         self._note_hold_run(action)
         self.last = action
+        self.history.record(action)
         self.stats.ticks_published += 1
         self.stats.holds += hold
         self.stats.publish_lateness.append(action.lateness)
         self.stats.buffer_depth = len(self.buffer)
         self.trace.action(action, self.episode)
+        self.strategy.on_publish(action)
         return action
 
     def _note_hold_run(self, action: PublishedAction) -> None:
@@ -85,17 +108,45 @@ class Publisher:
         elif not action.hold and was_holding:
             self.trace.event("hold_end", tick=action.tick, held=action.tick - self._hold_start)
 
+    def _note_no_command(self, tick: int) -> None:
+        self.stats.no_command_ticks += 1
+        if self._no_command is None:
+            self._no_command = (tick, 1)
+        else:
+            first, count = self._no_command
+            self._no_command = (first, count + 1)
+
+    def _flush_no_command(self) -> None:
+        if self._no_command is not None:
+            first, count = self._no_command
+            self.trace.ticks_unpublished("no_command", first, count, self.episode)
+            self._no_command = None
+
     def _count_missed(self, first: int, count: int) -> None:
         if count > 0:
+            self._flush_no_command()
+            self.buffer.skip_to(first + count)
             self.stats.missed_ticks += count
-            self.trace.event("missed_ticks", first=first, count=count)
+            self.trace.ticks_unpublished("missed_ticks", first, count, self.episode)
+
+    # --- the loop ------------------------------------------------------------------------
+
+    def _first_tick(self) -> int:
+        tick = max(0, self.grid.first_tick_at_or_after(self.clock.now()))  # tick 0 is t0
+        if self.buffer.last_published_tick is not None:
+            tick = max(tick, self.buffer.last_published_tick + 1)
+        if self.next_tick is not None and tick > self.next_tick:
+            gap = tick - self.next_tick
+            self.stats.between_episode_ticks += gap
+            self.trace.ticks_unpublished("between_episodes", self.next_tick, gap, self.episode)
+        elif self.next_tick is not None:
+            tick = self.next_tick
+        return tick
 
     async def run(self, until: float | None = None) -> None:
         """Publish until stopped; with `until`, ticks due at or after it are not published."""
         timer = self.clock.timer()
-        tick = max(0, self.grid.first_tick_at_or_after(self.clock.now()))  # tick 0 is t0
-        if self.buffer.last_published_tick is not None:
-            tick = max(tick, self.buffer.last_published_tick + 1)
+        tick = self._first_tick()
         # The first tick that is not the run's own (due at or after `until`).
         end = None if until is None else self.grid.first_tick_at_or_after(until)
         try:
@@ -108,11 +159,14 @@ class Publisher:
                 latest = self.grid.latest_due(self.clock.now())
                 if end is not None and latest >= end:  # woke past the end of the run
                     self._count_missed(tick, end - tick)
+                    self.next_tick = end
                     return
                 if latest > tick:
                     self._count_missed(tick, latest - tick)
                     tick = latest
                 self.publish(tick)
                 tick += 1
+                self.next_tick = tick
         finally:
+            self._flush_no_command()
             timer.close()

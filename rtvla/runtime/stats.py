@@ -41,6 +41,8 @@ class RunStats:
     ticks_published: int = 0
     holds: int = 0
     missed_ticks: int = 0
+    no_command_ticks: int = 0  # nothing valid to send yet and no driver safe hold
+    between_episode_ticks: int = 0  # due while the robot was being reset
     chunks_received: int = 0
     requests_sent: int = 0
     errors: int = 0
@@ -66,10 +68,17 @@ class RunStats:
             "ticks_published": self.ticks_published,
             "holds": self.holds,
             "missed_ticks": self.missed_ticks,
+            "no_command_ticks": self.no_command_ticks,
+            "between_episode_ticks": self.between_episode_ticks,
+            "ticks_due": self.ticks_published
+            + self.missed_ticks
+            + self.no_command_ticks
+            + self.between_episode_ticks,
             "publish_lateness_ms": _percentiles(self.publish_lateness),
             "inference_latency_ms": {"p50": inference["p50"], "p99": inference["p99"]},
             "requests_sent": self.requests_sent,
             "chunks_received": self.chunks_received,
+            "chunks_rejected": self.counters.get("chunks_rejected", 0),
             "buffer_depth": self.buffer_depth,
             "errors": self.errors,
             "counters": dict(self.counters),

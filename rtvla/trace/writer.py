@@ -106,24 +106,40 @@ class TraceWriter:
             },
         )
 
-    def chunk(self, chunk: Chunk, episode: int) -> None:
+    def chunk(
+        self,
+        chunk: Chunk,
+        episode: int,
+        placements: list[int | None],
+        delay_estimated: int | None = None,
+        positions: Any = None,
+    ) -> None:
+        """`actions[j]` is the prediction for tick `start_tick + j`; `ticks[j]` is where the
+        strategy placed it (null: not placed). `model_actions` and `positions` (grid index ->
+        action index) appear only when the chunk was resampled onto the publish grid."""
         if not self.enabled:
             return
-        self.write(
-            "chunks",
-            {
-                "chunk": chunk.chunk_id,
-                "request": chunk.request_id,
-                "episode": episode,
-                "obs_seq": chunk.obs_seq,
-                "obs_stamp": chunk.obs_stamp,
-                "start_tick": chunk.start_tick,
-                "ready_tick": chunk.ready_tick,
-                "delay": chunk.delay,
-                "ticks": list(range(chunk.start_tick, chunk.start_tick + chunk.horizon)),
-                "actions": chunk.actions,
-            },
-        )
+        record = {
+            "chunk": chunk.chunk_id,
+            "request": chunk.request_id,
+            "episode": episode,
+            "obs_seq": chunk.obs_seq,
+            "obs_stamp": chunk.obs_stamp,
+            "start_tick": chunk.start_tick,
+            "ready_tick": chunk.ready_tick,
+            "delay": chunk.delay,
+            "delay_estimated": delay_estimated,
+            "delay_realized": chunk.delay,
+            "ticks": placements,
+            "actions": chunk.actions,
+            "action_period": chunk.action_period,
+            "publish_period": chunk.publish_period,
+        }
+        model = chunk.model_actions
+        if model is not None and not np.array_equal(model, chunk.actions):
+            record["model_actions"] = model
+            record["positions"] = positions
+        self.write("chunks", record)
 
     def action(self, action: PublishedAction, episode: int) -> None:
         if not self.enabled:
@@ -141,6 +157,12 @@ class TraceWriter:
                 "provenance": [c.to_json() for c in action.provenance],
             },
         )
+
+    def ticks_unpublished(self, kind: str, first: int, count: int, episode: int) -> None:
+        """A run of ticks that got no command: `missed` (woke too late), `no_command` (nothing
+        valid to send yet) or `between_episodes` (the robot was being reset)."""
+        if count > 0:
+            self.event(kind, first=first, count=count, episode=episode)
 
     def close(self) -> None:
         for f in self._files.values():

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from rtvla.core.buffer import ActionBuffer
-from rtvla.core.types import Chunk, Contribution, Observation, RequestPlan
-from rtvla.interfaces.strategy import Strategy
+from rtvla.core.buffer import BufferView, StagedWrites
+from rtvla.core.types import Chunk, Contribution, RequestPlan
+from rtvla.interfaces.strategy import PlanningContext, Strategy
 
 
 class PrefixReplanParams(BaseModel):
@@ -24,18 +24,17 @@ class PrefixReplanParams(BaseModel):
 class PrefixReplanStrategy(Strategy):
     Params = PrefixReplanParams
 
-    def earliest_request_tick(self, buffer: ActionBuffer) -> int | None:
+    def earliest_request_tick(self, buffer: BufferView) -> int | None:
         last = buffer.last_tick()
         return None if last is None else max(0, last + 1 - self.params.lead)
 
-    def plan(
-        self, obs: Observation, start_tick: int, buffer: ActionBuffer, delay_estimate: int
-    ) -> RequestPlan:
-        return RequestPlan(delay=delay_estimate, horizon=min(self.params.execute, self.ctx.horizon))
+    def plan(self, ctx: PlanningContext) -> RequestPlan:
+        return RequestPlan(delay=ctx.delay, horizon=min(self.params.execute, self.ctx.horizon))
 
-    def merge(self, chunk: Chunk, buffer: ActionBuffer) -> None:
+    def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
         first = chunk.ready_tick - chunk.start_tick
         last = min(chunk.horizon, first + self.params.execute)
-        buffer.clear_from(chunk.ready_tick)
-        for i in range(first, last):
-            buffer.put(chunk.tick_of(i), chunk.actions[i], (Contribution(chunk.chunk_id, i, 1.0),))
+        staged.clear_from(chunk.ready_tick)
+        for j in range(first, last):
+            provenance = (Contribution(chunk.chunk_id, j, 1.0),)
+            staged.put(chunk.predicted_tick(j), chunk.actions[j], provenance)

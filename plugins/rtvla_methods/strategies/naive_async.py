@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from rtvla.core.buffer import ActionBuffer
-from rtvla.core.types import Chunk, Contribution, Observation, RequestPlan
-from rtvla.interfaces.strategy import Strategy
+from rtvla.core.buffer import StagedWrites
+from rtvla.core.types import Chunk, Contribution, RequestPlan
+from rtvla.interfaces.strategy import PlanningContext, Strategy
 
 
 class NaiveAsyncParams(BaseModel):
@@ -19,14 +19,14 @@ class NaiveAsyncParams(BaseModel):
 class NaiveAsyncStrategy(Strategy):
     Params = NaiveAsyncParams
 
-    def plan(
-        self, obs: Observation, start_tick: int, buffer: ActionBuffer, delay_estimate: int
-    ) -> RequestPlan:
-        s = self.params.horizon or max(1, self.ctx.horizon - delay_estimate)
-        return RequestPlan(delay=delay_estimate, horizon=min(s, self.ctx.horizon))
+    def plan(self, ctx: PlanningContext) -> RequestPlan:
+        h = self.ctx.model_horizon or self.ctx.horizon
+        d = ctx.delay_in_actions()
+        s = self.params.horizon or max(1, h - d)
+        return RequestPlan(delay=d, horizon=min(s, h))
 
-    def merge(self, chunk: Chunk, buffer: ActionBuffer) -> None:
-        buffer.clear_from(chunk.ready_tick)
-        for i in range(chunk.ready_tick - chunk.start_tick, chunk.horizon):
-            provenance = (Contribution(chunk.chunk_id, i, 1.0),)
-            buffer.put(chunk.tick_of(i), chunk.actions[i], provenance)
+    def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
+        staged.clear_from(chunk.ready_tick)
+        for j in range(chunk.ready_tick - chunk.start_tick, chunk.horizon):
+            provenance = (Contribution(chunk.chunk_id, j, 1.0),)
+            staged.put(chunk.predicted_tick(j), chunk.actions[j], provenance)
