@@ -131,3 +131,19 @@ def test_bad_eval_configs_are_named(tmp_path, capsys):
     path = tiny_config(tmp_path, baseline="nope")
     assert main(["eval", str(path)]) == 2
     assert "baseline 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ray_backend_gives_the_local_results(tmp_path):
+    """A local Ray instance started here runs the same trials as Ray tasks."""
+    ray = pytest.importorskip("ray")
+    cfg = EvalConfig.model_validate(yaml.safe_load(tiny_config(tmp_path).read_text()))
+    local, _ = run_eval(cfg, tmp_path / "local")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        cfg.backend = "ray"
+        remote, info = run_eval(cfg, tmp_path / "ray")
+    finally:
+        ray.shutdown()
+    assert info["backend"] == "ray" and info["ran"] == 4
+    assert stable(remote) == stable(local)

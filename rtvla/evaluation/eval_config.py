@@ -224,4 +224,10 @@ def validate_all(cfg: EvalConfig, root: Path | None = None) -> dict[tuple[str, s
                 out[(m.label, c.name)] = validate(raw)
             except ConfigError as exc:
                 raise ConfigError(f"method {m.label!r}, condition {c.name!r}: {exc}") from exc
+            ckpt = (raw.get("policy") or {}).get("params", {}).get("checkpoint")
+            if isinstance(ckpt, str) and not Path(ckpt).is_file():
+                raise ConfigError(
+                    f"method {m.label!r}, condition {c.name!r}: policy.params.checkpoint: "
+                    f"file not found: {ckpt} (relative to {Path.cwd()})"
+                )
     return out

@@ -56,7 +56,8 @@ def plan(cfg: EvalConfig, out: Path, root: Path | None = None) -> list[TrialSpec
                         seed,
                         raw,
                         config_hash(raw),
-                        str(trace) if cfg.keep_traces else None,
+                        str(trace.resolve()) if cfg.keep_traces else None,
+                        str(Path.cwd()),
                     )
                 )
     return specs

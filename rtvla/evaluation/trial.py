@@ -8,6 +8,7 @@ gives the same record wherever it ran.
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 import time
@@ -27,6 +28,7 @@ class TrialSpec:
     raw: dict[str, Any]  # the trial's run config (raw mapping)
     config_hash: str
     trace_dir: str | None  # None: a temporary directory, removed afterwards
+    cwd: str | None = None  # relative paths in `raw` (checkpoints) are relative to this
 
     @property
     def key(self) -> tuple[str, str, int]:
@@ -80,6 +82,8 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
     from rtvla.runtime.agent import Agent
 
     torch.set_num_threads(1)
+    if spec.cwd and Path(spec.cwd).is_dir() and Path.cwd() != Path(spec.cwd):
+        os.chdir(spec.cwd)  # a Ray worker starts elsewhere; the config's paths are the driver's
     cfg = validate(spec.raw)
     logs.configure("console", "warning")
     tmp = None
