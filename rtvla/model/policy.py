@@ -102,11 +102,11 @@ class FlowPolicyModel(nn.Module):
         b, h = x.shape[0], x.shape[1]
         tt = _per_token(t, b, h, x)
         ss = _per_token(s, b, h, x)
-        ch = (
-            torch.zeros(b, 1, dtype=x.dtype, device=x.device)
-            if channel is None
-            else (_per_token(channel, b, h, x))
-        )
+        if channel is None:
+            ch = torch.zeros(b, 1, dtype=x.dtype, device=x.device)
+        else:  # (H,) is one value per token, not per example
+            channel = torch.as_tensor(channel)
+            ch = _per_token(channel.view(1, -1) if channel.ndim == 1 else channel, b, h, x)
         return self.expert(x, tt, ss, ch, cache.kv, cache.mask)
 
     def num_parameters(self) -> int:
