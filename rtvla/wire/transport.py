@@ -115,10 +115,17 @@ class WsTransport(Transport):
     def close_now(self) -> None:
         session = self._session
         self._ws = self._session = None
-        if session is not None and not session.closed:
+        if session is None or session.closed:
+            return
+        connector = session.connector
+        close_sync = getattr(connector, "_close", None)  # aiohttp's synchronous part of close()
+        if close_sync is not None:
             with contextlib.suppress(Exception):
-                session.connector.close()  # closes every transport synchronously
+                close_sync()
             session.detach()
+            return
+        with contextlib.suppress(RuntimeError):  # no running loop: nothing left to close on
+            asyncio.get_running_loop().create_task(session.close())
 
 
 class ShmTransport(Transport):
