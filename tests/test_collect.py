@@ -92,3 +92,28 @@ def test_expert_success_over_100_seeds(config, capsys):
         if "/100" in line:
             ok = int(line.split()[1].split("/")[0])
             assert ok >= 95, line
+
+
+def test_collect_overwrite_resume_and_codec_flags(tmp_path, capsys):
+    out = tmp_path / "ds"
+    base = ["collect", "configs/collect_transfer_cube.yaml", "--out", str(out), "--no-progress"]
+    tiny = ["--set", "robot.params.cameras=[top]", "--set", "robot.params.width=32"]
+    tiny += ["--set", "robot.params.height=24"]
+    assert cli_main([*base, "--episodes", "1", *tiny]) == 0
+    capsys.readouterr()
+    assert cli_main([*base, "--episodes", "1", *tiny]) == 2  # never appends or replaces unasked
+    err = capsys.readouterr().err
+    assert "--overwrite" in err and "--resume" in err and "overwrite=True" in err
+    assert cli_main([*base, "--episodes", "1", "--resume", "--codec", "av1", *tiny]) == 2
+    assert "append with --codec h264" in capsys.readouterr().err
+    assert cli_main([*base, "--episodes", "1", "--resume", *tiny]) == 0
+    assert "resuming" in capsys.readouterr().out
+    ds = LeRobotDataset(out)
+    assert ds.episode_indices == [0, 1]
+    metas = [ds.episode_meta(i) for i in (0, 1)]
+    assert [m["condition"] for m in metas] == ["small_purple", "large_pink"]  # cycling goes on
+    assert metas[1]["seed"] > metas[0]["seed"]  # a new scene, not the first one again
+    assert cli_main([*base, "--episodes", "1", "--overwrite", "--codec", "av1", *tiny]) == 0
+    ds = LeRobotDataset(out)
+    assert ds.num_episodes == 1
+    assert ds.features["observation.images.top"]["info"]["video.codec"] == "av1"

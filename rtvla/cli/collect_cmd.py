@@ -6,7 +6,9 @@ time at `rates.publish_hz`, each recording per tick the observed state, the comm
 the images and the episode time, until the scripted motion ends or success plus `--tail`
 seconds, whichever is later. Failed demonstrations
 are dropped and counted; attempts continue until N are kept (at most 2N attempts). Episode i
-of the dataset uses condition i mod n, so conditions stay balanced. With `privileged: true`
+of the dataset uses condition i mod n, so conditions stay balanced. `--overwrite` replaces an
+existing dataset, `--resume` appends N episodes to it (seeds continue after its largest),
+`--codec h264|av1` picks the camera codec. With `privileged: true`
 the object poses the robot reports each tick (position + quaternion per object, flattened) are
 recorded too, as LeRobot's `observation.environment_state`.
 
@@ -36,7 +38,19 @@ def add_parser(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="measure expert success, write nothing")
     p.add_argument("--seed", type=int, help="first episode seed (default: the config's seed)")
     p.add_argument("--tail", type=float, default=1.0, metavar="S", help="record S after success")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    mode.add_argument(
+        "--resume",
+        action="store_true",
+        help="append episodes to an existing dataset (same robot config; its seeds continue "
+        "after the ones it holds)",
+    )
+    p.add_argument(
+        "--codec",
+        choices=("h264", "av1"),
+        help="camera video codec (default h264; with --resume, the dataset's)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=handle)
 
@@ -141,6 +155,16 @@ class PoseRecorder:
         return self.controller(t, obs)
 
 
+def _next_seed(root: Path) -> int:
+    """One past the largest episode seed a dataset records (0 if none): appended episodes
+    never repeat a scene."""
+    from rtvla.datasets import LeRobotDataset
+
+    ds = LeRobotDataset(root)
+    seeds = [ds.episode_meta(i).get("seed") for i in ds.episode_indices]
+    return max((int(s) + 1 for s in seeds if s is not None), default=0)
+
+
 def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) -> int:
     from tqdm import tqdm
 
@@ -162,10 +186,15 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
             features=features,
             cameras=list(params.cameras),
             image_shape=(params.height, params.width, 3) if params.cameras else None,
+            video={"codec": args.codec} if args.codec else None,
             overwrite=args.overwrite,
+            resume=args.resume,
         )
-    except (FileExistsError, ValueError) as exc:
+    except (FileExistsError, FileNotFoundError, ValueError) as exc:
         return fail(str(exc))
+    if args.resume:
+        seed0 = max(seed0, _next_seed(args.out))
+        print(f"resuming {args.out}: {writer.resumed_episodes} episodes, new seeds from {seed0}")
     clock = VirtualClock()
     robot = MujocoAlohaRobot(params, RobotContext(clock, seed0))
     expert = ExpertController(robot, jitter=jitter)
@@ -178,9 +207,10 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
             seed = seed0 + attempt
             attempt += 1
 
-            async def one(kept: int = kept, seed: int = seed):
+            # the dataset's next episode index picks the condition (i mod n), resumed or not
+            async def one(index: int = writer.num_episodes, seed: int = seed):
                 return await record_episode(
-                    robot, expert, kept, seed, hz, args.tail, full_motion=True
+                    robot, expert, index, seed, hz, args.tail, full_motion=True
                 )
 
             ep = clock.run(one)

@@ -33,6 +33,12 @@ CHUNK_FILE = "chunk-{chunk_index:03d}/file-{file_index:03d}"
 EPISODES_PATH = EPISODES_DIR + "/" + CHUNK_FILE + ".parquet"
 DATA_PATH = "data/" + CHUNK_FILE + ".parquet"
 VIDEO_PATH = "videos/{video_key}/" + CHUNK_FILE + ".mp4"
+# rtvla's own per-episode columns (success, seed, condition, ...): kept out of meta/episodes,
+# whose files LeRobot loads as one table (an appended file must have the same columns)
+EPISODE_EXTRAS_PATH = "meta/rtvla_episode_metadata.parquet"
+# the columns meta/episodes rows have in LeRobot's layout (plus stats/, data/, videos/, meta/)
+EPISODE_COLUMNS = ("episode_index", "tasks", "length", "dataset_from_index", "dataset_to_index")
+EPISODE_COLUMN_PREFIXES = ("stats/", "data/", "videos/", "meta/episodes/")
 
 LEGACY_EPISODES_PATH = "meta/episodes.jsonl"
 LEGACY_EPISODES_STATS_PATH = "meta/episodes_stats.jsonl"

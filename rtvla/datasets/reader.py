@@ -78,6 +78,12 @@ class LeRobotDataset:
             names = [n for n in pq.read_schema(path).names if not n.startswith("stats/")]
             tables.append(pq.read_table(path, columns=names))
         rows = pa.concat_tables(tables, promote_options="default").to_pylist()
+        extras_path = self.root / layout.EPISODE_EXTRAS_PATH
+        if extras_path.exists():  # rtvla's own columns (success, seed, condition, ...)
+            extras = {int(r["episode_index"]): r for r in pq.read_table(extras_path).to_pylist()}
+            for row in rows:
+                extra = extras.get(int(row["episode_index"]), {})
+                row.update({k: v for k, v in extra.items() if v is not None})
         tasks_path = self.root / layout.TASKS_PATH
         if not tasks_path.exists():
             raise FileNotFoundError(f"{tasks_path} missing")

@@ -1,8 +1,10 @@
 """Feature statistics for normalisation, in LeRobot's stats.json shape.
 
 Numeric features get min/max/mean/std/count and quantiles q01..q99 per component. Camera
-features get per-channel min/max/mean/std of pixel values scaled to [0, 1], shaped (3, 1, 1)
-as LeRobot expects, from up to `max_samples` frames of each episode.
+features get per-channel min/max/mean/std and quantiles q01..q99 of pixel values scaled to
+[0, 1], shaped (3, 1, 1) as LeRobot writes them (its per-episode metadata has the same stats
+columns for every feature, so a dataset LeRobot appends to keeps one schema), from up to
+`max_samples` frames of each episode.
 """
 
 from __future__ import annotations
@@ -58,13 +60,31 @@ def image_stats(frames: Sequence[np.ndarray] | np.ndarray, max_samples: int = 10
     def scaled(v: np.ndarray) -> np.ndarray:
         return (np.asarray(v, dtype=np.float64) / 255.0).reshape(-1, 1, 1)
 
-    return {
+    out = {
         "min": scaled(channels.min(axis=1)),
         "max": scaled(channels.max(axis=1)),
         "mean": scaled(mean),
         "std": scaled(std),
         "count": np.array([len(idx)], dtype=np.int64),
     }
+    qs = np.stack([uint8_quantiles(c, list(QUANTILES.values())) for c in channels], axis=1)
+    out.update({name: scaled(q) for name, q in zip(QUANTILES, qs, strict=True)})
+    return out
+
+
+def uint8_quantiles(values: np.ndarray, qs: Sequence[float]) -> np.ndarray:
+    """Exactly `np.quantile(values, qs)` (linear interpolation) for uint8 data, from a
+    256-bin histogram instead of a sort."""
+    v = np.asarray(values)
+    if v.dtype != np.uint8:
+        return np.quantile(v.astype(np.float64), qs)
+    cum = np.cumsum(np.bincount(v.reshape(-1), minlength=256))
+    n = int(cum[-1])
+    pos = np.asarray(qs, dtype=np.float64) * (n - 1)
+    lo, hi = np.floor(pos).astype(np.int64), np.ceil(pos).astype(np.int64)
+    v_lo = np.searchsorted(cum, lo + 1).astype(np.float64)  # the lo-th smallest value
+    v_hi = np.searchsorted(cum, hi + 1).astype(np.float64)
+    return v_lo + (pos - lo) * (v_hi - v_lo)
 
 
 def aggregate(parts: Sequence[Stats]) -> Stats:

@@ -61,7 +61,7 @@ def video_info(options: VideoOptions, fps: int, height: int, width: int) -> dict
         "video.width": width,
         "video.codec": options.codec,
         "video.pix_fmt": options.pix_fmt,
-        "video.is_depth_map": False,
+        "is_depth_map": False,  # LeRobot >= 0.5's key (it migrates "video.is_depth_map")
         "video.fps": fps,
         "video.channels": 3,
         "has_audio": False,

@@ -6,6 +6,12 @@ mp4 per camera, so only the episode being added is held in memory. Files roll ov
 next index when they pass the configured size. `finalize()` writes stats, tasks, the
 episode index and, last and atomically, `meta/info.json`: a directory without info.json is
 an unfinished recording and the reader refuses it.
+
+`resume=True` appends to a finished v3.0 dataset (as LeRobot's `resume` does): the new
+episodes go to new data and video files after the existing ones, and `finalize()` rewrites
+the metadata over old and new episodes. Until then the dataset reads as it was.
+Episode metadata beyond LeRobot's columns (`success`, `seed`, `condition`, ...) goes to
+`meta/rtvla_episode_metadata.parquet`, so `meta/episodes` keeps exactly LeRobot's columns.
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ class LeRobotWriter:
         video_files_size_in_mb: float = layout.DEFAULT_VIDEO_FILE_MB,
         image_stats_samples: int = 100,
         overwrite: bool = False,
+        resume: bool = False,
     ) -> None:
         if isinstance(fps, float) and fps.is_integer():
             fps = int(fps)
@@ -90,7 +97,10 @@ class LeRobotWriter:
             raise ValueError(f"{sorted(clash)} declared both as a feature and as a camera")
         if not self.specs and not self.image_shapes:
             raise ValueError("declare at least one feature or camera")
-        self._prepare_root(overwrite)
+        if overwrite and resume:
+            raise ValueError("overwrite and resume exclude each other: replace or append?")
+        if not resume:
+            self._prepare_root(overwrite)
 
         self._schema = pa.schema(
             [(name, arrow_type(s.dtype, s.shape)) for name, s in self.specs.items()]
@@ -101,6 +111,7 @@ class LeRobotWriter:
         )
         self._tasks: dict[str, int] = {}
         self._episodes: list[dict[str, Any]] = []
+        self._extras: list[dict[str, Any]] = []
         self._image_stats: dict[str, list[dict[str, np.ndarray]]] = {
             k: [] for k in self.image_shapes
         }
@@ -110,6 +121,12 @@ class LeRobotWriter:
         self._data_bytes = 0
         self._videos = {key: _VideoSlot() for key in self.image_shapes}
         self._total_frames = 0
+        self._next_episode = 0
+        self.resumed_episodes = 0
+        if resume:
+            from rtvla.datasets.resume import load_existing
+
+            load_existing(self, video_given=video is not None)
         self._state = "open"
 
     # ---- set-up -------------------------------------------------------------------------
@@ -145,7 +162,11 @@ class LeRobotWriter:
         if self.root.exists() and any(self.root.iterdir()):
             looks_like_dataset = any((self.root / d).exists() for d in ("meta", "data", "videos"))
             if not overwrite:
-                raise FileExistsError(f"{self.root} exists and is not empty (pass overwrite=True)")
+                raise FileExistsError(
+                    f"{self.root} exists and is not empty: replace it (overwrite=True; "
+                    "`rtvla collect --overwrite`) or append to it (resume=True; "
+                    "`rtvla collect --resume`)"
+                )
             if not looks_like_dataset:
                 raise FileExistsError(
                     f"{self.root} is not empty and holds no dataset; not deleting it"
@@ -296,8 +317,8 @@ class LeRobotWriter:
         task: str,
         meta: dict[str, MetaValue],
     ) -> int:
-        episode_index = len(self._episodes)
-        task_index = self._tasks.setdefault(task, len(self._tasks))
+        episode_index = self._next_episode
+        task_index = self._tasks.setdefault(task, max(self._tasks.values(), default=-1) + 1)
         start = self._total_frames
         columns: dict[str, np.ndarray] = dict(values)
         columns["timestamp"] = timestamp
@@ -327,10 +348,12 @@ class LeRobotWriter:
             self._image_stats[key].append(s)
             for stat, v in s.items():
                 row[f"stats/{key}/{stat}"] = v.tolist()
-        row.update(meta)
+        if meta:
+            self._extras.append({"episode_index": episode_index, **meta})
 
         self._episodes.append(row)
         self._total_frames += length
+        self._next_episode += 1
         return episode_index
 
     def _write_data(self, columns: dict[str, np.ndarray]) -> dict[str, int]:
@@ -481,9 +504,24 @@ class LeRobotWriter:
         pq.write_table(table, self.root / layout.TASKS_PATH)
 
     def _write_episodes(self) -> None:
+        """All episodes' rows in one file (written aside, then renamed); after a resume the
+        other metadata files go, their rows being in this one."""
         path = self.root / layout.EPISODES_PATH.format(chunk_index=0, file_index=0)
         path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.Table.from_pylist(self._episodes), path)
+        for row in self._episodes:
+            row["meta/episodes/chunk_index"] = 0
+            row["meta/episodes/file_index"] = 0
+        tmp = path.with_name(path.name + ".tmp")
+        pq.write_table(pa.Table.from_pylist(self._episodes), tmp)
+        tmp.replace(path)
+        for other in (self.root / layout.EPISODES_DIR).glob("*/*.parquet"):
+            if other != path:
+                other.unlink()
+        extras = self.root / layout.EPISODE_EXTRAS_PATH
+        if self._extras:
+            tmp = extras.with_name(extras.name + ".tmp")
+            pq.write_table(pa.Table.from_pylist(self._extras), tmp)
+            tmp.replace(extras)
 
     def _info(self) -> dict[str, Any]:
         features: dict[str, Any] = {name: spec.to_json() for name, spec in self.specs.items()}
