@@ -1,9 +1,13 @@
-"""Time per policy call for Euler N = 1, 2, 5, 10 and the two-stage sampler.
+"""Time per policy call for Euler N = 1, 2, 5, 10 and the two-stage sampler, and the cost of
+an inference-time RTC guided step (rtc_guidance hooks, `vjp` and `identity`) against a plain one.
 
 Same model, same request, calls interleaved across samplers in a shuffled order each round
 (so load drift on a shared machine hits all of them alike), median of many calls. Fits
 T(N) = T_cond + N T_step on the Euler points and compares with the report (RTX 4090 D, pi0.5
 in JAX: T_cond 12.06 ms, T_step 4.95 ms, 10 NFE 61.557 ms, two-stage 21.956 ms, 2.804x).
+RTC: a guided step costs (T_rtc(10) - T_cond) / (T(10) - T_cond) plain steps (vjp adds a
+backward pass); T_rtc(10) / T(10) is the factor by which RTC's modelled 10-NFE latency in
+virtual time must be scaled.
 
     python benchmarks/sampler_cost.py                       # default model, random weights
     python benchmarks/sampler_cost.py --checkpoint ckpt.pt --device cuda --calls 200
@@ -31,12 +35,19 @@ from rtvla.plugins.factory import build_policy, build_sampler
 
 REPORT = {"T_cond": 12.06, "T_step": 4.95, "euler10": 61.557, "two_stage": 21.956, "ratio": 2.804}
 SAMPLERS = [
-    ("euler N=1", "euler", {"steps": 1}),
-    ("euler N=2", "euler", {"steps": 2}),
-    ("euler N=5", "euler", {"steps": 5}),
-    ("euler N=10", "euler", {"steps": 10}),
-    ("uniform2", "uniform2", {}),
-    ("two_stage", "two_stage", {}),
+    ("euler N=1", "euler", {"steps": 1}, None),
+    ("euler N=2", "euler", {"steps": 2}, None),
+    ("euler N=5", "euler", {"steps": 5}, None),
+    ("euler N=10", "euler", {"steps": 10}, None),
+    ("uniform2", "uniform2", {}, None),
+    ("two_stage", "two_stage", {}, None),
+    ("rtc vjp N=10", "euler", {"steps": 10}, {"name": "rtc_guidance"}),
+    (
+        "rtc id N=10",
+        "euler",
+        {"steps": 10},
+        {"name": "rtc_guidance", "params": {"guidance": "identity"}},
+    ),
 ]
 
 
@@ -50,14 +61,19 @@ def random_checkpoint(path: Path, config: FlowModelConfig, seed: int) -> Path:
     return save_checkpoint(path, Checkpoint(config, norm, model.state_dict()))
 
 
-def make_request(config: FlowModelConfig, size: int) -> PolicyRequest:
+def make_request(config: FlowModelConfig, size: int, hooks: dict | None = None) -> PolicyRequest:
+    """A request; with `hooks`, an RTC-shaped plan (prefix Y, d = 4, s = 10) that uses them."""
     rng = np.random.default_rng(0)
+    plan = RequestPlan(delay=0, horizon=config.horizon)
+    if hooks is not None:
+        prefix = rng.normal(0, 0.3, (config.horizon, config.action_dim))
+        plan = RequestPlan(delay=4, horizon=10, prefix=prefix, extra={"sampler_hooks": hooks})
     return PolicyRequest(
         request_id=0,
         state=rng.normal(0, 0.3, config.state_dim),
         images={c: rng.integers(0, 255, (size, size, 3), dtype=np.uint8) for c in config.cameras},
         prompt="pick up the cube and hand it over",
-        plan=RequestPlan(delay=0, horizon=config.horizon),
+        plan=plan,
         noise_seed=1,
     )
 
@@ -96,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         backend = build_policy(
             "flow", {"checkpoint": str(path), "device": args.device}, "euler", {"steps": 10}, spec
         )
-    samplers = {label: build_sampler(name, params) for label, name, params in SAMPLERS}
-    request = make_request(config, 224)
+    samplers = {label: build_sampler(name, params) for label, name, params, _ in SAMPLERS}
+    requests = {label: make_request(config, 224, hooks) for label, _, _, hooks in SAMPLERS}
     times: dict[str, list[float]] = {label: [] for label in samplers}
     cond: list[float] = []
     order = np.random.default_rng(0)
@@ -107,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             label, sampler = labels[i], samplers[labels[i]]
             backend.sampler = sampler
             t0 = time.perf_counter()
-            reply = backend.infer(request)
+            reply = backend.infer(requests[label])
             dt = time.perf_counter() - t0
             assert reply.info["nfe"] == sampler.nfe
             if rnd >= args.warmup:
@@ -143,6 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"two_stage / euler N=2: {ratio_2:.4f} ({'within' if within else 'OUTSIDE'} 3%)")
     speedup = med["euler N=10"] / med["two_stage"]
     print(f"T(10) / T(two_stage): {speedup:.3f}x   (report: {REPORT['ratio']}x)")
+    plain10 = med["euler N=10"]
+    for label, kind in (("rtc vjp N=10", "vjp"), ("rtc id N=10", "identity")):
+        per_step = (med[label] - t_cond) / (plain10 - t_cond)
+        print(
+            f"RTC guidance {kind}: a guided step = {per_step:.2f} plain steps; "
+            f"T_rtc(10) / T(10) = {med[label] / plain10:.3f} (scale RTC's modelled latency by it)"
+        )
     return 0 if within else 1
 
 
