@@ -368,7 +368,7 @@ def _mujoco_expert_config(clock: str, episodes: int, strategy: str) -> dict:
             "params": {
                 "task": "transfer_cube",
                 "conditions": ["small_purple", "large_pink"],
-                "time_limit_s": 1.0,
+                "time_limit_s": 2.0,
                 "cameras": ["top"],
                 "width": 64,
                 "height": 48,
