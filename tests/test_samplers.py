@@ -125,3 +125,46 @@ def test_hooks_see_every_step_of_two_stage():
 def test_bad_params_name_the_key(name, params, key):
     with pytest.raises(ParamsError, match=f"sampler.params.{key}"):
         build_sampler(name, params)
+
+
+# --- the methods' sampler hooks on every grid, through the flow backend ----------------------
+
+HOOKS = [
+    {"name": "prefix_inpaint"},
+    {"name": "rtc_guidance"},
+    {"name": "rtc_guidance", "params": {"guidance": "identity"}},
+    {"name": "legato_anchor", "params": {"ramp": 2}},
+]
+GRIDS = [("euler", {"steps": 5}), ("euler", {"steps": 10}), ("two_stage", {})]
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    from tests.flow_util import tiny_config, write_checkpoint
+
+    return write_checkpoint(tmp_path_factory.mktemp("ckpt") / "m.pt", tiny_config())
+
+
+@pytest.mark.parametrize("grid", GRIDS, ids=lambda g: f"{g[0]}{g[1].get('steps', '')}")
+@pytest.mark.parametrize("hooks", HOOKS, ids=lambda h: h["name"] + str(h.get("params", "")))
+def test_every_method_hook_works_on_euler_and_two_stage(tiny_checkpoint, grid, hooks):
+    """Each hook runs on the grid's NFE and pulls the chunk's first d positions towards Y."""
+    from rtvla.core.types import PolicyRequest, RequestPlan
+    from rtvla.interfaces.policy import PolicySpec
+    from rtvla.plugins.factory import build_policy
+
+    torch.set_num_threads(1)
+    spec = PolicySpec(action_dim=4, state_dim=4, control_period=0.02, cameras=())
+    backend = build_policy("flow", {"checkpoint": str(tiny_checkpoint)}, *grid, spec)
+    y = np.linspace(4, 6, 32).reshape(8, 4)
+
+    def infer(extra):
+        plan = RequestPlan(delay=3, horizon=2, prefix=y, extra=extra)
+        req = PolicyRequest(0, np.zeros(4), {}, "p", plan, noise_seed=3)
+        return backend.infer(req)
+
+    guided, plain = infer({"sampler_hooks": hooks}), infer({})
+    assert guided.info["nfe"] == backend.sampler.nfe
+    assert np.isfinite(guided.actions).all()
+    err = np.abs(guided.actions[:3] - y[:3]).mean()
+    assert err < 0.75 * np.abs(plain.actions[:3] - y[:3]).mean()  # 2 NFE guide less
