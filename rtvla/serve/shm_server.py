@@ -31,6 +31,7 @@ class ShmServer:
         self.name = name
         self.request_bytes = request_bytes
         self._server: asyncio.AbstractServer | None = None
+        self._writers: set[asyncio.StreamWriter] = set()
         self.url = f"shm://{name}"
 
     async def start(self) -> str:
@@ -40,6 +41,8 @@ class ShmServer:
     async def stop(self) -> None:
         if self._server is not None:
             self._server.close()
+            for writer in list(self._writers):
+                writer.close()
             await self._server.wait_closed()
             self._server = None
 
@@ -48,6 +51,7 @@ class ShmServer:
         req = shm.Segment.create("req", self.request_bytes)
         rep = shm.Segment.create("rep", REPLY_BYTES)
         arena = shm.ArenaWriter(rep)
+        self._writers.add(writer)
         try:
             hello = {
                 "type": "hello",
@@ -87,6 +91,7 @@ class ShmServer:
                 await writer.drain()
                 conn.prev_total_ms = (time.perf_counter() - start) * 1e3
         finally:
+            self._writers.discard(writer)
             self.service.close(conn)
             writer.close()
             with contextlib.suppress(Exception):

@@ -10,6 +10,7 @@ payload is buffered: the client gets an error frame and close 1009.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import time
 import traceback
@@ -61,6 +62,7 @@ class WsServer:
         self.api_key = api_key
         self.max_frame_bytes = max_frame_bytes
         self._runner: web.AppRunner | None = None
+        self._sockets: set[web.WebSocketResponse] = set()
         self.url: str | None = None
 
     def app(self) -> web.Application:
@@ -70,7 +72,9 @@ class WsServer:
         return app
 
     async def start(self) -> str:
-        self._runner = web.AppRunner(self.app(), access_log=None, handle_signals=False)
+        self._runner = web.AppRunner(
+            self.app(), access_log=None, handle_signals=False, shutdown_timeout=1.0
+        )
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
         await site.start()
@@ -80,6 +84,10 @@ class WsServer:
         return self.url
 
     async def stop(self) -> None:
+        """Close every connection (1001 going away), then the listening socket."""
+        for ws in list(self._sockets):
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(ws.close(code=WSCloseCode.GOING_AWAY), 1.0)
         if self._runner is not None:
             await self._runner.cleanup()
             self._runner = None
@@ -97,10 +105,12 @@ class WsServer:
             return web.Response(status=400, text="expected a websocket upgrade\n")
         await ws.prepare(request)
         conn = self.service.open("ws")
+        self._sockets.add(ws)
         try:
             await ws.send_bytes(codec.packb(self.service.metadata()))
             await self._serve(ws, conn)
         finally:
+            self._sockets.discard(ws)
             self.service.close(conn)
         return ws
 
