@@ -312,13 +312,14 @@ def test_resampling_keeps_motion_speed_and_is_the_identity_at_equal_periods():
     same, u = resample(chunk, 0.02, 0.02, gripper_dims=[2])
     np.testing.assert_array_equal(same, chunk)
     fine, u = resample(chunk, 0.02, 0.01, gripper_dims=[2])
-    assert len(fine) == 9 and u.tolist() == [0, 0.5, 1, 1.5, 2, 2.5, 3, 3.5, 4]
-    np.testing.assert_allclose(fine[:, 0], u)  # linear joint: exact
+    assert len(fine) == 10 and u.tolist() == [0, 0.5, 1, 1.5, 2, 2.5, 3, 3.5, 4, 4.5]
+    np.testing.assert_allclose(fine[:9, 0], u[:9])  # linear joint: exact
+    assert fine[9, 0] == 4  # the last action holds for its own period
     assert fine[3, 1] == pytest.approx((1 + 4) / 2)  # linear between samples
-    assert fine[:, 2].tolist() == [1, 1, 1, 1, 0, 0, 0, 0, 0]  # gripper held, not blended
+    assert fine[:, 2].tolist() == [1, 1, 1, 1, 0, 0, 0, 0, 0, 0]  # gripper held, not blended
     spline, _ = resample(chunk, 0.02, 0.01, method="spline")
     assert spline[3, 1] == pytest.approx(1.5**2, abs=0.2)  # smoother than linear's 2.5
-    assert len(grid_positions(50, 0.02, 0.005)) == 197
+    assert len(grid_positions(50, 0.02, 0.005)) == 200  # 1 s of motion on any grid
     coarse, u = resample(chunk, 0.02, 0.04)
     np.testing.assert_array_equal(coarse, chunk[[0, 2, 4]])
 
@@ -413,3 +414,59 @@ def test_trace_checker_catches_a_lying_trace(tmp_path):
     path.write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
     problems = check_run(tmp_path)
     assert problems and "records index" in problems[0]
+
+
+# --- the policy's action period, not the publish period, sets the motion's speed -------------
+
+
+def _episode_durations(tmp_path, publish_hz: int, policy: dict, privileged_only: bool) -> list:
+    config = {
+        **BASE,
+        "duration_s": None,
+        "episodes": 1,
+        "clock": {"kind": "virtual", "model_latency": {"kind": "fixed", "ms": 0}},
+        "rates": {"observation_hz": 50, "inference_hz": None, "publish_hz": publish_hz},
+        "robot": {
+            "name": "mujoco_aloha",
+            "params": {
+                "task": "transfer_cube",
+                "conditions": ["small_purple"],
+                "time_limit_s": 10,
+                "cameras": [],
+                "privileged": True,
+            },
+        },
+        "policy": policy,
+        "strategy": {"name": "sync"},
+        "sampler": None if privileged_only else {"name": "euler", "params": {"steps": 10}},
+        "trace": {"enabled": False},
+    }
+    result = Agent(validate(config), run_dir=tmp_path / str(publish_hz)).run()
+    return [(e["elapsed_s"], e["success"]) for e in result.summary["episode_results"]]
+
+
+def test_publish_rate_does_not_change_the_expert_s_motion(tmp_path):
+    """The expert's plan is a function of time: at 50, 100 and 200 Hz publication the episode
+    takes the same time to within a policy tick (20 ms), and succeeds."""
+    expert = {"name": "expert", "params": {"task": "transfer_cube", "horizon": 50}}
+    runs = {hz: _episode_durations(tmp_path, hz, expert, True) for hz in (50, 100, 200)}
+    ((base, ok),) = runs[50]
+    assert ok
+    for hz in (100, 200):
+        ((elapsed, success),) = runs[hz]
+        assert success and abs(elapsed - base) <= 0.02 + 1e-9, (hz, elapsed, base)
+
+
+def test_publish_rate_does_not_change_the_learned_policy_s_speed(tmp_path):
+    """The shipped checkpoint (50 Hz data) at 100 and 200 Hz: before resampling, chunks played
+    2x and 4x too fast (episodes of 2.9-3.5 s instead of 5.8-6.8 s). Closed loop, observations
+    land at other moments, so the path differs a little: same success, durations within 5%."""
+    flow = {
+        "name": "flow",
+        "params": {"checkpoint": "checkpoints/default/transfer_cube_state.pt", "torch_threads": 1},
+    }
+    runs = {hz: _episode_durations(tmp_path, hz, flow, False) for hz in (50, 100, 200)}
+    ((base, ok),) = runs[50]
+    for hz in (100, 200):
+        ((elapsed, success),) = runs[hz]
+        assert success == ok and abs(elapsed - base) <= 0.05 * base, (hz, elapsed, base)

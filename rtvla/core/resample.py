@@ -1,8 +1,9 @@
 """Resampling a chunk from the policy's action period onto the publish grid.
 
-Action i of a chunk is due at time(k0) + i * action_period; publish tick k0 + j at
-time(k0) + j * publish_period. So grid index j reads the chunk at u = j * publish / action
-(in action indices). Changing the publish rate then never changes the motion's speed; a
+Action i of a chunk is due at time(k0) + i * action_period and holds for one action period;
+publish tick k0 + j is due at time(k0) + j * publish_period. So grid index j reads the chunk
+at u = j * publish / action (in action indices), and a chunk of H actions spans
+H * action_period seconds on any grid (past the last action, its value holds). Changing the publish rate then never changes the motion's speed; a
 deliberate speed-up is an explicit `time_scale` (action_period / time_scale).
 """
 
@@ -18,11 +19,11 @@ GRIPPER_RULES = ("hold", "nearest", "linear")
 
 
 def grid_positions(horizon: int, action_period: float, publish_period: float) -> np.ndarray:
-    """u_j (action-index units) of every publish tick the chunk spans: j * h / a <= H - 1."""
+    """u_j (action-index units) of every publish tick the chunk spans: j * h / a < H."""
     if action_period <= 0 or publish_period <= 0:
         raise ValueError("periods must be positive")
     ratio = publish_period / action_period
-    count = math.floor((horizon - 1) / ratio + 1e-9) + 1
+    count = math.ceil(horizon / ratio - 1e-9)
     return np.arange(count) * ratio
 
 
@@ -68,13 +69,14 @@ def resample(
         raise ValueError(f"gripper rule {gripper_rule!r}: expected one of {GRIPPER_RULES}")
     actions = np.asarray(actions, dtype=np.float64)
     u = grid_positions(len(actions), action_period, publish_period)
-    if np.allclose(u, np.arange(len(u))) and len(u) == len(actions):
+    if len(u) == len(actions) and np.allclose(u, np.arange(len(u))):
         return actions.copy(), u
-    out = _linear(actions, u) if method == "linear" else _catmull_rom(actions, u)
+    at = np.minimum(u, len(actions) - 1)  # past the last action its value holds
+    out = _linear(actions, at) if method == "linear" else _catmull_rom(actions, at)
     dims = list(gripper_dims)
     if dims and gripper_rule != "linear":
         nearest = gripper_rule == "nearest"
-        idx = np.rint(u) if nearest else np.floor(u + 1e-9)
+        idx = np.rint(at) if nearest else np.floor(at + 1e-9)
         idx = np.clip(idx.astype(int), 0, len(actions) - 1)
         out[:, dims] = actions[idx][:, dims]
     return out, u
