@@ -3,8 +3,9 @@
 Action i of a chunk is due at time(k0) + i * action_period and holds for one action period;
 publish tick k0 + j is due at time(k0) + j * publish_period. So grid index j reads the chunk
 at u = j * publish / action (in action indices), and a chunk of H actions spans
-H * action_period seconds on any grid (past the last action, its value holds). Changing the publish rate then never changes the motion's speed; a
-deliberate speed-up is an explicit `time_scale` (action_period / time_scale).
+H * action_period seconds on any grid (past the last action, its value holds). Changing the
+publish rate then never changes the motion's speed; a deliberate speed-up is an explicit
+`time_scale` (action_period / time_scale).
 """
 
 from __future__ import annotations
