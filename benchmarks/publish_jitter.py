@@ -9,6 +9,12 @@ Conditions, each in its own fresh process, interleaved round-robin in the same r
   worker process pinned to the last CPU with one torch thread;
 - rtvla-rt: as rtvla-pinned, with the worker at nice 10 and the event loop thread under
   SCHED_FIFO (`realtime.priority: 50`; needs root or CAP_SYS_NICE).
+- baseline-gil / rtvla-thread-gil / rtvla-process-gil: the same three designs with a policy
+  that holds the GIL for a share of each call, as real policy code does (openpi-style input
+  transforms, tokenization, image decoding, post-processing in Python): the `scripted` policy
+  with `--call-ms` per call, `--gil-share` of it pure-Python work and the rest a GIL-free wait
+  (a GPU kernel's). The torch model above releases the GIL in every op, which hides the
+  difference between the designs; this condition shows it.
 
 Every condition publishes the same number of ticks at each rate (so p99 at 50 Hz is not two
 samples), and the torch conditions run the same model (the `flow` policy, 10 Euler NFE). The
@@ -34,8 +40,19 @@ from pathlib import Path
 
 import numpy as np
 
-CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-process", "rtvla-pinned", "rtvla-rt"]
+CONDITIONS = [
+    "floor",
+    "baseline",
+    "rtvla-thread",
+    "rtvla-process",
+    "rtvla-pinned",
+    "rtvla-rt",
+    "baseline-gil",
+    "rtvla-thread-gil",
+    "rtvla-process-gil",
+]
 DEFAULT_CONDITIONS = ["floor", "baseline", "rtvla-thread", "rtvla-rt"]
+GIL_CONDITIONS = ["floor", "baseline-gil", "rtvla-thread-gil", "rtvla-process-gil"]
 
 
 def steal_seconds() -> float:
@@ -111,8 +128,22 @@ def worker_floor(rate: float, seconds: float, checkpoint: Path) -> dict:
     return {"lateness": lateness, "missed": missed, "inferences": 0}
 
 
-def worker_baseline(rate: float, seconds: float, checkpoint: Path) -> dict:
-    policy = build_flow_policy(checkpoint)
+def gil_policy_params(call_ms: float, gil_share: float) -> dict:
+    """A scripted policy whose call holds the GIL for `gil_share` of `call_ms`."""
+    held = call_ms * gil_share
+    return {"horizon": 50, "compute_ms": held, "release_ms": call_ms - held}
+
+
+def build_gil_policy(call_ms: float, gil_share: float):
+    from rtvla.interfaces.policy import PolicySpec
+    from rtvla.plugins.factory import build_policy
+
+    params = gil_policy_params(call_ms, gil_share)
+    return build_policy("scripted", params, None, None, PolicySpec(14, 14, 0.02))
+
+
+def worker_baseline(rate: float, seconds: float, checkpoint: Path, policy=None) -> dict:
+    policy = policy or build_flow_policy(checkpoint)
     policy.infer(a_request(0))  # warm up
     stop = threading.Event()
     count = [0]
@@ -133,7 +164,12 @@ def worker_baseline(rate: float, seconds: float, checkpoint: Path) -> dict:
 
 
 def worker_rtvla(
-    rate: float, seconds: float, checkpoint: Path, executor: dict, realtime: dict
+    rate: float,
+    seconds: float,
+    checkpoint: Path,
+    executor: dict,
+    realtime: dict,
+    policy: dict | None = None,
 ) -> dict:
     from rtvla.config.loading import validate
     from rtvla.runtime.agent import Agent
@@ -146,9 +182,9 @@ def worker_rtvla(
                 "clock": {"kind": "real", "start_delay_s": 0.05},
                 "rates": {"observation_hz": 30, "inference_hz": None, "publish_hz": rate},
                 "robot": {"name": "kinematic", "params": {"dof": 14}},
-                "policy": {"name": "flow", "params": {"checkpoint": str(checkpoint)}},
+                "policy": policy or {"name": "flow", "params": {"checkpoint": str(checkpoint)}},
                 "strategy": {"name": "naive_async"},
-                "sampler": {"name": "euler", "params": {"steps": 10}},
+                "sampler": None if policy else {"name": "euler", "params": {"steps": 10}},
                 "executor": executor,
                 "realtime": realtime,
                 "status": {"enabled": False},
@@ -166,13 +202,24 @@ def worker_rtvla(
     }
 
 
-def run_worker(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict:
+def run_worker(
+    condition: str, rate: float, seconds: float, checkpoint: Path, call_ms: float, gil_share: float
+) -> dict:
     last_cpu = max(os.sched_getaffinity(0))
+    pinned = {"kind": "process", "torch_threads": 1, "cpus": [last_cpu]}
     if condition == "floor":
         return worker_floor(rate, seconds, checkpoint)
     if condition == "baseline":
         return worker_baseline(rate, seconds, checkpoint)
-    pinned = {"kind": "process", "torch_threads": 1, "cpus": [last_cpu]}
+    if condition == "baseline-gil":
+        return worker_baseline(rate, seconds, checkpoint, build_gil_policy(call_ms, gil_share))
+    if condition.endswith("-gil"):
+        policy = {"name": "scripted", "params": gil_policy_params(call_ms, gil_share)}
+        if condition == "rtvla-thread-gil":
+            return worker_rtvla(rate, seconds, checkpoint, {"kind": "thread"}, {}, policy)
+        return worker_rtvla(
+            rate, seconds, checkpoint, {**pinned, "nice": 10}, {"priority": 50}, policy
+        )
     setups = {
         "rtvla-thread": ({"kind": "thread"}, {}),
         "rtvla-process": ({"kind": "process"}, {}),
@@ -197,7 +244,9 @@ def stats(lateness: list[float], missed: int) -> dict:
     }
 
 
-def spawn(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict:
+def spawn(
+    condition: str, rate: float, seconds: float, checkpoint: Path, gil: tuple[float, float]
+) -> dict:
     """Run one condition in a fresh process; adds the VM steal time seen while it ran."""
     cmd = [
         sys.executable,
@@ -210,6 +259,10 @@ def spawn(condition: str, rate: float, seconds: float, checkpoint: Path) -> dict
         str(seconds),
         "--checkpoint",
         str(checkpoint),
+        "--call-ms",
+        str(gil[0]),
+        "--gil-share",
+        str(gil[1]),
     ]
     steal_before = steal_seconds()
     out = subprocess.run(
@@ -227,7 +280,16 @@ def main() -> int:
     ap.add_argument("--ticks", type=int, default=1000, help="ticks per run, at every rate")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rates", type=float, nargs="+", default=[50.0, 200.0, 500.0])
-    ap.add_argument("--conditions", nargs="+", default=DEFAULT_CONDITIONS, choices=CONDITIONS)
+    ap.add_argument("--conditions", nargs="+", default=None, choices=CONDITIONS)
+    ap.add_argument(
+        "--gil",
+        action="store_true",
+        help=f"run the GIL-holding conditions ({' '.join(GIL_CONDITIONS)})",
+    )
+    ap.add_argument("--call-ms", type=float, default=60.0, help="GIL conditions: ms per call")
+    ap.add_argument(
+        "--gil-share", type=float, default=0.2, help="GIL conditions: share of a call in Python"
+    )
     ap.add_argument("--seconds", type=float, help=argparse.SUPPRESS)  # worker: run length
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--layers", type=int, default=4)
@@ -236,9 +298,13 @@ def main() -> int:
     ap.add_argument("--rate", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--checkpoint", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.conditions is None:
+        args.conditions = GIL_CONDITIONS if args.gil else DEFAULT_CONDITIONS
 
     if args.worker:
-        result = run_worker(args.worker, args.rate, args.seconds, args.checkpoint)
+        result = run_worker(
+            args.worker, args.rate, args.seconds, args.checkpoint, args.call_ms, args.gil_share
+        )
         print(json.dumps(result))
         return 0
 
@@ -255,12 +321,18 @@ def main() -> int:
             f"model: flow width {args.width} x {args.layers} expert layers, 10 NFE, "
             f"{np.median(times) * 1e3:.1f} ms per call alone; CPUs {os.cpu_count()}"
         )
+        if any(c.endswith("-gil") for c in args.conditions):
+            print(
+                f"GIL conditions: scripted policy, {args.call_ms:.0f} ms per call, "
+                f"{args.gil_share:.0%} of it pure-Python work holding the GIL "
+                f"({args.call_ms * args.gil_share:.1f} ms), the rest a GIL-free wait"
+            )
         runs: dict[tuple[float, str], list[dict]] = {}
         for rep in range(args.repeats):
             for rate in args.rates:
                 seconds = args.ticks / rate
                 for cond in args.conditions:
-                    r = spawn(cond, rate, seconds, ckpt)
+                    r = spawn(cond, rate, seconds, ckpt, (args.call_ms, args.gil_share))
                     s = stats(r["lateness"], r["missed"])
                     s["infer_per_s"] = r["inferences"] / seconds
                     s["steal_ms_per_s"] = r["steal_s"] * 1e3 / seconds
@@ -282,7 +354,7 @@ def main() -> int:
     print("-" * len(header))
     for rate in args.rates:
         med = {cond: _median_row(runs[(rate, cond)]) for cond in args.conditions}
-        floor, base = med.get("floor"), med.get("baseline")
+        floor, base = med.get("floor"), med.get("baseline") or med.get("baseline-gil")
         for cond in args.conditions:
             m = med[cond]
             m["p99_vs_floor"] = _div(m["p99_ms"], floor and floor["p99_ms"])

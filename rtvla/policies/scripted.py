@@ -28,7 +28,15 @@ class ScriptedParams(BaseModel):
     amplitude: float = Field(0.3, gt=0)
     frequency_hz: float = Field(0.25, gt=0)
     radius_tau_s: float = Field(0.5, gt=0)
-    compute_ms: float = Field(0.0, ge=0, description="busy CPU time per call (real clock)")
+    compute_ms: float = Field(
+        0.0, ge=0, description="pure-Python busy time per call, holding the GIL (real clock)"
+    )
+    release_ms: float = Field(
+        0.0,
+        ge=0,
+        description="time per call waiting with the GIL released, as a GPU policy waits on its "
+        "kernels (real clock)",
+    )
 
 
 class ScriptedPolicy(PolicyBackend):
@@ -74,8 +82,10 @@ class ScriptedPolicy(PolicyBackend):
             actions = self.sampler.sample(velocity, noise)
         else:
             actions = target
-        if self.params.compute_ms > 0:  # stand-in for model compute under the real clock
-            end = start + self.params.compute_ms / 1000.0
+        if self.params.release_ms > 0:  # stand-in for GPU compute: the GIL is free meanwhile
+            time.sleep(self.params.release_ms / 1000.0)
+        if self.params.compute_ms > 0:  # stand-in for Python pre/post-processing
+            end = time.perf_counter() + self.params.compute_ms / 1000.0
             while time.perf_counter() < end:
                 pass
         return PolicyReply(
