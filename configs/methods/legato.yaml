@@ -1,0 +1,43 @@
+# Legato on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
+# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# 36.8 +- 3.7 ms at 5 NFE (T(N) = 12.06 + 4.95 N ms; std scaled alike);
+# inference 2 Hz, 5 NFE (the report's Table 3); publish 50 Hz (the sim's control rate).
+# Needs checkpoints/methods/legato.pt (the `legato` objective, configs/train_legato.yaml);
+# the default checkpoint was not trained for this method and cannot stand in.
+#   rtvla run configs/methods/legato.yaml                # 3 episodes, one per cube condition
+#   rtvla run configs/methods/legato.yaml --episodes 30 --set seed=1000 --no-status
+# Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
+# (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in
+# configs/eval_paper.yaml, `resample.time_scale: 0.6` stretches a chunk over 1.67 s (each
+# action 1.67 publish ticks, linearly resampled onto the 50 Hz grid): the task runs at 0.6x
+# speed, hence the 20 s time limit. d is the `delay` block's estimate, per request.
+name: method_legato
+seed: 0
+duration_s: null
+episodes: 3
+clock:
+  kind: virtual
+  model_latency: {kind: normal, ms: 36.8, std_ms: 3.7}
+rates:
+  observation_hz: 50
+  inference_hz: 2
+  publish_hz: 50
+resample: {time_scale: 0.6}
+delay: {statistic: max, window: 10, initial_ms: 150, margin_ms: 0}
+robot:
+  name: mujoco_aloha
+  params:
+    task: transfer_cube
+    conditions: [small_purple, large_pink, medium_red]
+    time_limit_s: 20
+    cameras: []
+    privileged: true   # the checkpoints see the cube's pose; latency chain: the defaults
+policy:
+  name: flow
+  params: {checkpoint: checkpoints/methods/legato.pt, torch_threads: 1}
+strategy:
+  name: legato
+  params: {ramp: 10}
+sampler:
+  name: euler
+  params: {steps: 5}
