@@ -25,6 +25,9 @@ class RobotSpec:
     # state's reported stamp), "oldest_sensor" (the oldest input the policy sees) or
     # "corrected" (reported stamps corrected by calibrated per-sensor offsets). Traced.
     stamp_rule: str = "received"
+    # (low, high) per action dimension, in action units; () means the driver states none.
+    # The publisher's safety envelope clips every command to them.
+    position_limits: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass

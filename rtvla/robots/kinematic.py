@@ -45,6 +45,7 @@ class KinematicRobot(Robot):
             action_dim=params.dof,
             state_dim=params.dof,
             joint_names=tuple(f"joint_{i}" for i in range(params.dof)),
+            position_limits=((-params.limit, params.limit),) * params.dof,
         )
         self.rng = np.random.default_rng([ctx.seed, 0x6B696E])
         self._reset_state(ctx.clock.now())

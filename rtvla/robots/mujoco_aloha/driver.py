@@ -19,6 +19,7 @@ What an observation carries (the times a real driver would report):
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import threading
 from typing import Literal
 
@@ -108,6 +109,14 @@ class MujocoAlohaRobot(Robot):
         self.seed = ctx.seed
         self._last_effective = -np.inf
         self._select(self.condition_names[0])
+        layout = self.core.layout  # the same limits for every condition's scene
+        self.spec = dataclasses.replace(
+            self.spec,
+            position_limits=tuple(
+                (float(lo), float(hi))
+                for lo, hi in zip(layout.joint_low, layout.joint_high, strict=True)
+            ),
+        )
         self._reset_now(self.seed)
 
     # --- models --------------------------------------------------------------------------
