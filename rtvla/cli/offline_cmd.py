@@ -42,6 +42,7 @@ def handle(args: argparse.Namespace) -> int:
         config = load_model(args, OfflineConfig, _overrides(args))
     except ConfigError as exc:
         return fail(str(exc))
+    from rtvla.cli.recipes import with_recipe
     from rtvla.evaluation.offline import OfflineEvaluator, format_table
 
     try:
@@ -54,7 +55,7 @@ def handle(args: argparse.Namespace) -> int:
         KeyError,
         FileNotFoundError,
     ) as exc:
-        return fail(str(exc))
+        return fail(with_recipe(str(exc), config.dataset, config.checkpoint))
     try:
         result = evaluator.run()
     except (ValueError, KeyError) as exc:  # e.g. the dataset lacks what the checkpoint reads

@@ -61,7 +61,10 @@ def handle(args: argparse.Namespace) -> int:
     try:
         trainer = Trainer(config, resume=resume, fine_tune=args.fine_tune)
     except (CheckpointError, PluginError, ParamsError, ValueError, FileNotFoundError) as exc:
-        return fail(str(exc))
+        from rtvla.cli.recipes import with_recipe
+
+        root = config.dataset.root if config.dataset.kind == "lerobot" else None
+        return fail(with_recipe(str(exc), root, resume or config.init_from))
     print(
         f"train {config.name}: {trainer.model.num_parameters() / 1e6:.2f} M parameters, "
         f"{len(trainer.train_data)} training frames, objective {config.objective.name}, "
