@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
+
+import uvloop
 
 from rtvla import logs
 from rtvla.cli.common import ConfigError, add_config_args, fail, flag_overrides, load_model
@@ -46,7 +47,7 @@ def handle(args: argparse.Namespace) -> int:
             print(f"serving {config.policy.name} on {url}", flush=True)
 
     try:
-        asyncio.run(server.serve_forever(ready))
+        uvloop.run(server.serve_forever(ready))
     except OSError as exc:  # e.g. the port is taken
         return fail(str(exc))
     except KeyboardInterrupt:

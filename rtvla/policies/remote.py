@@ -290,16 +290,20 @@ class RemotePolicy(PolicyBackend):
         return obs
 
     def _image(self, img: np.ndarray) -> np.ndarray:
+        """The image in the configured layout and size; no copy when it already is."""
         p = self.params
-        if img.ndim == 3 and img.shape[0] == 3 and img.shape[-1] != 3:
-            img = img.transpose(1, 2, 0)
-        if p.image_size is not None and img.shape[:2] != (p.image_size, p.image_size):
-            x = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float()
+        if img.dtype != np.uint8:
+            raise ValueError(f"images must be uint8, got {img.dtype}")
+        chw = img.ndim == 3 and img.shape[0] == 3 and img.shape[-1] != 3
+        size = img.shape[1:] if chw else img.shape[:2]
+        if p.image_size is not None and tuple(size) != (p.image_size, p.image_size):
+            hwc = img.transpose(1, 2, 0) if chw else img
+            x = torch.from_numpy(np.ascontiguousarray(hwc)).permute(2, 0, 1)[None].float()
             x = F.interpolate(x, size=(p.image_size,) * 2, mode="bilinear", antialias=True)
-            img = x[0].round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0).numpy()
-        if p.image_layout == "chw":
-            img = img.transpose(2, 0, 1)
-        return np.ascontiguousarray(img, dtype=np.uint8)
+            img, chw = x[0].round().clamp(0, 255).to(torch.uint8).numpy(), True
+        if chw != (p.image_layout == "chw"):
+            img = img.transpose(1, 2, 0) if chw else img.transpose(2, 0, 1)
+        return np.ascontiguousarray(img)
 
     async def ainfer(self, request: PolicyRequest) -> PolicyReply:
         if self._lock is None:
@@ -317,9 +321,8 @@ class RemotePolicy(PolicyBackend):
             pre_s = time.perf_counter() - pre_start
             t0 = time.time()
             try:
-                reply = await asyncio.wait_for(
-                    self.transport.request(obs), self.params.request_timeout_s
-                )
+                async with asyncio.timeout(self.params.request_timeout_s):
+                    reply = await self.transport.request(obs)
             except (ConnectionError, TimeoutError) as exc:
                 self._lost(exc)
                 raise RemoteUnavailable(f"{self.params.url}: {exc or 'timed out'}") from exc

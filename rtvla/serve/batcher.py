@@ -4,8 +4,9 @@ Each connection's requests wait in its own FIFO. A batch takes at most one reque
 connection per round, connections ordered by the age of their oldest waiting request, so a
 client that sends fast cannot starve the others. A batch leaves when it is full, when every
 connected client has a request waiting (a lone robot never waits for the window), or when
-the oldest request has waited `window_s`. The model runs in one worker thread (or inline), so
-the event loop keeps reading, validating and answering while it computes.
+the oldest request has waited `window_s`. The model runs in one worker thread, so the event
+loop keeps reading, validating and answering while it computes (a backend whose recent batches
+all took under `inline_below_s` runs on the loop: the hand-off would cost more).
 """
 
 from __future__ import annotations
@@ -38,16 +39,20 @@ class Batcher:
         max_batch: int,
         clients: Callable[[], int],
         inline: bool = False,
+        inline_below_s: float = 0.0,
     ) -> None:
         self.engine = engine
         self.window_s = window_s
         self.max_batch = max_batch
         self.clients = clients
         self.inline = inline
+        self.inline_below_s = inline_below_s
+        self._recent: deque[float] = deque(maxlen=16)  # engine seconds of recent batches
         self._queues: dict[int, deque[_Waiting]] = {}
         self._wake = asyncio.Event()
         self._pool = None if inline else ThreadPoolExecutor(1, thread_name_prefix="rtvla-serve")
         self._task: asyncio.Task | None = None
+        self._busy = False  # a batch is running (on the loop or in the worker)
         self.batches = 0
         self.batch_sizes: list[int] = []
 
@@ -67,16 +72,53 @@ class Batcher:
             self._pool.shutdown(wait=False, cancel_futures=True)
 
     async def submit(self, conn_id: int, parsed: ParsedRequest) -> tuple[Outcome, float]:
-        """Queue one request; returns its outcome and how long it waited (seconds)."""
+        """Queue one request; returns its outcome and how long it waited (seconds).
+
+        When the model is idle, nothing waits and no other request could join a batch (one
+        client, or batching off), the request runs at once without the queue's hand-off.
+        """
+        if not self._busy and not self._pending() and (self.max_batch == 1 or self.clients() <= 1):
+            self._busy = True
+            try:
+                outcome = (await self._execute([parsed]))[0]
+            finally:
+                self._busy = False
+                self._wake.set()
+            self._note(1)
+            return outcome, 0.0
         waiting = _Waiting(parsed, asyncio.get_running_loop().create_future())
         self._queues.setdefault(conn_id, deque()).append(waiting)
         self._wake.set()
         return await waiting.future
 
+    async def _execute(self, items: list[ParsedRequest]) -> list[Outcome]:
+        started = time.perf_counter()
+        try:
+            if self.inline or self._fast():
+                outcomes = self.engine.run(items)
+            else:
+                loop = asyncio.get_running_loop()
+                outcomes = await loop.run_in_executor(self._pool, self.engine.run, items)
+        except Exception as exc:  # the engine reports per-request errors itself
+            outcomes = [Outcome(error=f"{type(exc).__name__}: {exc}") for _ in items]
+        self._recent.append(time.perf_counter() - started)
+        return outcomes
+
+    def _note(self, size: int) -> None:
+        self.batches += 1
+        self.batch_sizes.append(size)
+
     def drop(self, conn_id: int) -> None:
         """A connection went away: its waiting requests are cancelled."""
         for w in self._queues.pop(conn_id, ()):
             w.future.cancel()
+
+    def _fast(self) -> bool:
+        """Recent batches were so short that a thread hand-off would cost more than they do
+        (a test policy, a cached reply); the first few always go to the thread."""
+        if self.inline_below_s <= 0 or len(self._recent) < 4:
+            return False
+        return max(self._recent) < self.inline_below_s
 
     def _pending(self) -> int:
         return sum(len(q) for q in self._queues.values())
@@ -98,10 +140,9 @@ class Batcher:
         return batch
 
     async def _run(self) -> None:
-        loop = asyncio.get_running_loop()
         while True:
             oldest = self._oldest()
-            if oldest is None:
+            if oldest is None or self._busy:
                 self._wake.clear()
                 await self._wake.wait()
                 continue
@@ -117,16 +158,12 @@ class Batcher:
             if not batch:
                 continue
             started = time.perf_counter()
-            items = [w.parsed for w in batch]
+            self._busy = True
             try:
-                if self.inline:
-                    outcomes = self.engine.run(items)
-                else:
-                    outcomes = await loop.run_in_executor(self._pool, self.engine.run, items)
-            except Exception as exc:  # the engine reports per-request errors itself
-                outcomes = [Outcome(error=f"{type(exc).__name__}: {exc}") for _ in batch]
-            self.batches += 1
-            self.batch_sizes.append(len(batch))
+                outcomes = await self._execute([w.parsed for w in batch])
+            finally:
+                self._busy = False
+            self._note(len(batch))
             for w, outcome in zip(batch, outcomes, strict=True):
                 if not w.future.done():
                     w.future.set_result((outcome, started - w.enqueued))

@@ -25,6 +25,12 @@ class BatchingConfig(Strict):
     enabled: bool = True
     window_ms: float = Field(2.0, ge=0)
     max_batch: int = Field(8, ge=1)
+    inline_below_ms: float = Field(
+        0.5,
+        ge=0,
+        description="run a batch on the event loop when recent batches took less than this "
+        "(a thread hand-off costs ~0.1 ms; a real model runs in the worker thread)",
+    )
 
 
 class ServeConfig(Strict):

@@ -103,6 +103,7 @@ class PolicyService:
             max_batch=b.max_batch,
             clients=lambda: max(1, len(self.connections)),
             inline=inline,
+            inline_below_s=b.inline_below_ms / 1000.0,
         )
         self.batcher.start()
 

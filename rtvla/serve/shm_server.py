@@ -35,7 +35,8 @@ class ShmServer:
         self.url = f"shm://{name}"
 
     async def start(self) -> str:
-        self._server = await asyncio.start_unix_server(self._client, shm.socket_address(self.name))
+        sock = shm.listening_socket(self.name)
+        self._server = await asyncio.start_unix_server(self._client, sock=sock)
         return self.url
 
     async def stop(self) -> None:

@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import mmap
 import os
+import socket
 import struct
 import uuid
 from typing import Any
@@ -127,6 +128,31 @@ def _view(desc: dict, segment: Segment) -> np.ndarray:
             f"{segment.size}-byte segment"
         )
     return np.ndarray(tuple(shape), dtype, buffer=segment.map, offset=offset)
+
+
+def listening_socket(name: str) -> socket.socket:
+    """A bound, listening Unix socket for shm://name (made here: uvloop refuses abstract
+    addresses given as a path)."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.bind(socket_address(name))
+        sock.listen(64)
+    except OSError:
+        sock.close()
+        raise
+    sock.setblocking(False)
+    return sock
+
+
+def connected_socket(name: str) -> socket.socket:
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.connect(socket_address(name))  # local: completes or fails at once
+    except OSError:
+        sock.close()
+        raise
+    sock.setblocking(False)
+    return sock
 
 
 async def read_frame(reader: asyncio.StreamReader) -> bytes:

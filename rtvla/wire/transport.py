@@ -141,9 +141,8 @@ class ShmTransport(Transport):
     async def connect(self) -> dict:
         await self.aclose()
         try:
-            self._reader, self._writer = await asyncio.open_unix_connection(
-                shm.socket_address(self.name)
-            )
+            sock = shm.connected_socket(self.name)
+            self._reader, self._writer = await asyncio.open_unix_connection(sock=sock)
             hello = codec.unpackb(await shm.read_frame(self._reader))
         except (OSError, asyncio.IncompleteReadError) as exc:
             await self.aclose()
