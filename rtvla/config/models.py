@@ -69,6 +69,51 @@ class InferenceConfig(Strict):
     )
 
 
+class WatchdogConfig(Strict):
+    """No fresh chunk for `degraded_after_s`: hold and report `degraded`; for `stop_after_s`:
+    stop the episode. None turns a stage off. Counted from the episode's start too."""
+
+    degraded_after_s: float | None = Field(None, gt=0)
+    stop_after_s: float | None = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> WatchdogConfig:
+        d, s = self.degraded_after_s, self.stop_after_s
+        if d is not None and s is not None and s <= d:
+            raise ValueError("stop_after_s must be longer than degraded_after_s")
+        return self
+
+
+class SafetyConfig(Strict):
+    """The envelope the publisher applies to every command, whatever the strategy wrote.
+
+    Position limits come from the robot driver's spec; velocity (units/s) and acceleration
+    (units/s^2) limits are one number for every joint or one per action dimension (null: no
+    limit). A violating command is clipped (`on_violation: clip`) or replaced by a hold
+    (`hold`); non-finite values never reach the robot. When the buffer runs dry the robot
+    repeats its last command (`hold: last`) or moves to `safe_pose` within the limits.
+    """
+
+    enabled: bool = True
+    max_velocity: float | list[float | None] | None = None
+    max_acceleration: float | list[float | None] | None = None
+    on_violation: Literal["clip", "hold"] = "clip"
+    hold: Literal["last", "safe_pose"] = "last"
+    safe_pose: list[float] | None = None
+    watchdog: WatchdogConfig = Field(default_factory=WatchdogConfig)
+
+    @model_validator(mode="after")
+    def _safe_pose_needs_a_pose_and_a_speed(self) -> SafetyConfig:
+        if self.hold == "safe_pose":
+            if self.safe_pose is None:
+                raise ValueError("hold: safe_pose needs safety.safe_pose")
+            if self.max_velocity is None:
+                raise ValueError(
+                    "hold: safe_pose needs safety.max_velocity (the decay moves at that speed)"
+                )
+        return self
+
+
 class ResampleConfig(Strict):
     """How chunks move from the policy's action period onto the publish grid."""
 
@@ -133,6 +178,7 @@ class RunConfig(Strict):
     delay: DelayEstimateConfig = Field(default_factory=DelayEstimateConfig)
     inference: InferenceConfig = Field(default_factory=InferenceConfig)
     resample: ResampleConfig = Field(default_factory=ResampleConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
     realtime: RealtimeConfig = Field(default_factory=RealtimeConfig)
     trace: TraceConfig = Field(default_factory=TraceConfig)

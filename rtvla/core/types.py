@@ -151,6 +151,9 @@ class PublishedAction:
     value: np.ndarray
     provenance: tuple[Contribution, ...]
     hold: bool
+    # Why the safety envelope changed the command ("position", "velocity", "acceleration",
+    # "non_finite"); provenance then names what was asked for, `value` is what was sent.
+    clipped: tuple[str, ...] = ()
 
     @property
     def lateness(self) -> float:

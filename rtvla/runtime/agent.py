@@ -26,6 +26,7 @@ from rtvla.interfaces.strategy import StrategyContext
 from rtvla.plugins.factory import build_policy, build_robot, build_strategy
 from rtvla.runtime.collector import Collector
 from rtvla.runtime.delay import DelayEstimator
+from rtvla.runtime.errors import EpisodeStop
 from rtvla.runtime.executor import (
     BackendRecipe,
     InlineRunner,
@@ -35,10 +36,12 @@ from rtvla.runtime.executor import (
     ThreadRunner,
 )
 from rtvla.runtime.ids import RunIds
-from rtvla.runtime.inference import EpisodeStop, InferenceLoop
+from rtvla.runtime.inference import InferenceLoop
 from rtvla.runtime.model_latency import ModelLatency
 from rtvla.runtime.publisher import Publisher
+from rtvla.runtime.safety import SafetyEnvelope
 from rtvla.runtime.stats import EpisodeResult, RunStats
+from rtvla.runtime.watchdog import Watchdog
 from rtvla.scheduling import current_scheduling, make_loop_realtime, restore_scheduling
 from rtvla.trace.writer import TraceWriter
 
@@ -130,6 +133,12 @@ class Agent:
                 f"episodes={c.episodes} needs a robot with tasks; {c.robot.name!r} has none "
                 "(use duration_s)"
             )
+        try:
+            self.envelope = SafetyEnvelope(
+                c.safety, spec.action_dim, spec.position_limits, 1.0 / c.rates.publish_hz
+            )
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
         self.runner = self._make_runner(sampler_name, sampler_params)
 
     def _make_runner(self, sampler_name: str | None, sampler_params: dict | None) -> Runner:
@@ -243,6 +252,7 @@ class Agent:
         self.collector = Collector(
             self.robot, self.clock, c.rates.observation_hz, self.trace, self.stats
         )
+        watchdog = Watchdog(c.safety.watchdog)
         self.publisher = Publisher(
             clock=self.clock,
             grid=self.grid,
@@ -252,6 +262,8 @@ class Agent:
             robot=self.robot,
             trace=self.trace,
             stats=self.stats,
+            envelope=self.envelope,
+            watchdog=watchdog,
         )
         self.inference = InferenceLoop(
             clock=self.clock,
@@ -274,6 +286,7 @@ class Agent:
             seed=c.seed,
             trace=self.trace,
             stats=self.stats,
+            watchdog=watchdog,
         )
         self.trace.event(
             "timing",

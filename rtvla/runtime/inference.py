@@ -24,21 +24,14 @@ from rtvla.core.types import Chunk, Observation, PolicyRequest, RequestPlan
 from rtvla.interfaces.strategy import PlanningContext, Strategy
 from rtvla.runtime.collector import Collector
 from rtvla.runtime.delay import DelayEstimator
+from rtvla.runtime.errors import EpisodeStop
 from rtvla.runtime.executor import Runner, RunnerResult
 from rtvla.runtime.ids import RunIds
 from rtvla.runtime.stats import RunStats
+from rtvla.runtime.watchdog import Watchdog
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.inference")
-
-
-class EpisodeStop(Exception):
-    """Ends the episode (not the run) with `reason`."""
-
-    def __init__(self, reason: str, detail: str = "") -> None:
-        super().__init__(f"{reason}: {detail}" if detail else reason)
-        self.reason = reason
-        self.detail = detail
 
 
 class RejectedReply(ValueError):
@@ -105,8 +98,10 @@ class InferenceLoop:
         seed: int,
         trace: TraceWriter,
         stats: RunStats,
+        watchdog: Watchdog | None = None,
     ) -> None:
         self.clock = clock
+        self.watchdog = watchdog
         self.grid = grid
         self.collector = collector
         self.strategy = strategy
@@ -340,6 +335,8 @@ class InferenceLoop:
                 self.strategy.merge(chunk, staged)
                 self.buffer.commit(staged)
                 placements = staged.placements(chunk.chunk_id, chunk.horizon)
+                if self.watchdog is not None:
+                    self.watchdog.fresh(t_recv)
             except Exception as exc:
                 merge_error = repr(exc)
             self.estimator.observe(t_recv - t_send, compute_s)

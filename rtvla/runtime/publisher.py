@@ -18,7 +18,10 @@ from rtvla.core.ticks import TickGrid
 from rtvla.core.types import Contribution, PublishedAction
 from rtvla.interfaces.robot import Robot
 from rtvla.interfaces.strategy import Strategy
+from rtvla.runtime.errors import EpisodeStop
+from rtvla.runtime.safety import SafetyEnvelope
 from rtvla.runtime.stats import RunStats
+from rtvla.runtime.watchdog import DEGRADED, OK, STOP, Watchdog
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.publisher")
@@ -43,8 +46,13 @@ class Publisher:
         robot: Robot,
         trace: TraceWriter,
         stats: RunStats,
+        envelope: SafetyEnvelope | None = None,
+        watchdog: Watchdog | None = None,
     ) -> None:
         self.clock = clock
+        self.envelope = envelope
+        self.watchdog = watchdog
+        self.health = OK
         self.grid = grid
         self.buffer = buffer
         self.history = history
@@ -63,15 +71,37 @@ class Publisher:
         this one's: the robot was reset)."""
         self.episode = episode
         self.last = None
+        self.health = OK
+        if self.envelope is not None:
+            self.envelope.reset()
+        if self.watchdog is not None:
+            self.watchdog.reset(self.clock.now())
 
     # --- one tick ------------------------------------------------------------------------
 
+    def _check_watchdog(self) -> None:
+        if self.watchdog is None:
+            return
+        state = self.watchdog.state(self.clock.now())
+        if state == STOP:
+            self.trace.event("watchdog_stop", episode=self.episode)
+            raise EpisodeStop(
+                "watchdog", f"no fresh chunk for {self.watchdog.config.stop_after_s} s"
+            )
+        if state != self.health:
+            self.trace.event(f"watchdog_{'degraded' if state == DEGRADED else 'recovered'}")
+            log.warning("watchdog", state=state)
+            self.health = state
+            self.stats.health = state
+
     def _command_for(self, tick: int) -> tuple[np.ndarray, tuple[Contribution, ...], bool] | None:
         entry = self.buffer.take(tick)
-        if entry is not None:
+        if entry is not None and self.health != DEGRADED:
             return entry.value, entry.provenance, False
         if self.last is not None:
             value = np.asarray(self.strategy.hold(tick, self.last), dtype=np.float64)
+            if self.envelope is not None:
+                value = self.envelope.hold_target(value)
             return value, (), True
         safe = self.robot.safe_hold_command()
         if safe is not None:
@@ -80,7 +110,22 @@ class Publisher:
         return None
 
     def publish(self, tick: int) -> PublishedAction | None:
+        self._check_watchdog()
         command = self._command_for(tick)
+        clipped: tuple[str, ...] = ()
+        if command is not None and self.envelope is not None:
+            value, provenance, hold = command
+            verdict = self.envelope.apply(value)
+            if verdict.reasons:
+                for reason in verdict.reasons:
+                    self.stats.count(f"clips_{reason}")
+            if verdict.value is None:
+                command = None
+            else:
+                clipped = verdict.reasons
+                if verdict.hold:
+                    provenance, hold = (), True
+                command = (verdict.value, provenance, hold)
         if command is None:
             self._note_no_command(tick)
             return None
@@ -88,7 +133,9 @@ class Publisher:
         value, provenance, hold = command
         published = self.clock.now()
         self.robot.command(value, published)
-        action = PublishedAction(tick, self.grid.due(tick), published, value, provenance, hold)
+        action = PublishedAction(
+            tick, self.grid.due(tick), published, value, provenance, hold, clipped
+        )
         self._note_hold_run(action)
         self.last = action
         self.history.record(action)

@@ -51,6 +51,7 @@ class RunStats:
     publish_lateness: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
     inference_latency: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
     buffer_depth: int = 0
+    health: str = "ok"  # "degraded" while the watchdog sees no fresh chunks
     counters: dict[str, int] = field(default_factory=dict)
     episodes: list[EpisodeResult] = field(default_factory=list)
 
@@ -65,6 +66,12 @@ class RunStats:
         successes = sum(e.success for e in self.episodes)
         return {
             "uptime_s": self.uptime_s(),
+            "health": self.health,
+            "clips": {
+                k.removeprefix("clips_"): v
+                for k, v in self.counters.items()
+                if k.startswith("clips_")
+            },
             "ticks_published": self.ticks_published,
             "holds": self.holds,
             "missed_ticks": self.missed_ticks,

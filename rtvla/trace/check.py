@@ -112,6 +112,8 @@ def _check_provenance(t: dict, problems: list[str]) -> None:
         else:
             if abs(weights - 1.0) > 1e-6:
                 problems.append(f"tick {a['tick']}: provenance weights sum to {weights}")
+            elif a.get("clipped"):
+                continue  # the envelope changed it: provenance says what was asked for
             elif not np.allclose(total, a["value"], atol=1e-9, rtol=1e-9):
                 problems.append(f"tick {a['tick']}: value is not the named predictions' mix")
 

@@ -155,6 +155,7 @@ class TraceWriter:
                 "hold": action.hold,
                 "value": action.value,
                 "provenance": [c.to_json() for c in action.provenance],
+                "clipped": list(action.clipped),
             },
         )
 
