@@ -115,10 +115,11 @@ class Batcher:
 
     def _fast(self) -> bool:
         """Recent batches were so short that a thread hand-off would cost more than they do
-        (a test policy, a cached reply); the first few always go to the thread."""
+        (a test policy, a cached reply): the median of the last 16; the first few go to the
+        thread."""
         if self.inline_below_s <= 0 or len(self._recent) < 4:
             return False
-        return max(self._recent) < self.inline_below_s
+        return sorted(self._recent)[len(self._recent) // 2] < self.inline_below_s
 
     def _pending(self) -> int:
         return sum(len(q) for q in self._queues.values())

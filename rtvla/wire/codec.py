@@ -9,6 +9,7 @@ the shape, so a frame cannot claim more memory than it carries. Nothing here use
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import msgpack
@@ -46,6 +47,11 @@ def _dtype(raw: Any) -> np.dtype:
         raw = raw.decode("ascii", "replace")
     if not isinstance(raw, str):
         raise WireError(f"array dtype must be a string, got {type(raw).__name__}")
+    return _checked_dtype(raw)
+
+
+@functools.lru_cache(maxsize=64)
+def _checked_dtype(raw: str) -> np.dtype:
     try:
         dtype = np.dtype(raw)
     except TypeError as exc:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import mmap
 import os
 import socket
@@ -24,6 +25,7 @@ import numpy as np
 from rtvla.wire import codec
 
 MAX_CONTROL_BYTES = 1 << 20
+INLINE_BYTES = 4096  # smaller arrays travel inside the control frame
 ALIGN = 64
 SHM_DIR = "/dev/shm"
 _LEN = struct.Struct(">I")
@@ -92,37 +94,45 @@ class ArenaWriter:
         return {"__shm__": True, "offset": start, "dtype": arr.dtype.str, "shape": list(arr.shape)}
 
     def replace(self, obj: Any) -> Any:
-        """A copy of `obj` with every numpy array moved into the segment."""
-        if isinstance(obj, np.ndarray):
-            return self.put(obj)
-        if isinstance(obj, dict):
-            return {k: self.replace(v) for k, v in obj.items()}
-        if isinstance(obj, list | tuple):
-            return [self.replace(v) for v in obj]
+        """A copy of `obj` with every numpy array of `INLINE_BYTES` or more moved into the
+        segment (small ones ride inline in the control frame: cheaper than a descriptor)."""
+        t = type(obj)
+        if t is np.ndarray:
+            return self.put(obj) if obj.nbytes >= INLINE_BYTES else obj
+        if t is dict:
+            return {k: self.replace(v) if type(v) in _CONTAINERS else v for k, v in obj.items()}
+        if t is list or t is tuple:
+            return [self.replace(v) if type(v) in _CONTAINERS else v for v in obj]
         return obj
+
+
+_CONTAINERS = frozenset({dict, list, tuple, np.ndarray})
 
 
 def resolve(obj: Any, segment: Segment) -> Any:
     """Descriptors back into numpy views of `segment`, bounds-checked."""
-    if isinstance(obj, dict):
+    t = type(obj)
+    if t is dict:
         if obj.get("__shm__") is True:
             return _view(obj, segment)
-        return {k: resolve(v, segment) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [resolve(v, segment) for v in obj]
+        return {k: resolve(v, segment) if type(v) in _WALK else v for k, v in obj.items()}
+    if t is list:
+        return [resolve(v, segment) if type(v) in _WALK else v for v in obj]
     return obj
+
+
+_WALK = frozenset({dict, list})
 
 
 def _view(desc: dict, segment: Segment) -> np.ndarray:
     dtype = codec._dtype(desc.get("dtype"))
     shape = desc.get("shape")
     offset = desc.get("offset")
-    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+    if not isinstance(shape, list) or not all(type(n) is int and n >= 0 for n in shape):
         raise codec.WireError(f"shared-memory array shape must be non-negative integers: {shape}")
-    if not isinstance(offset, int) or offset < 0:
+    if type(offset) is not int or offset < 0:
         raise codec.WireError(f"shared-memory array offset must be >= 0: {offset!r}")
-    count = int(np.prod(shape, dtype=np.int64)) if shape else 1
-    if offset + count * dtype.itemsize > segment.size:
+    if offset + math.prod(shape) * dtype.itemsize > segment.size:
         raise codec.WireError(
             f"shared-memory array of shape {tuple(shape)} at offset {offset} runs past the "
             f"{segment.size}-byte segment"

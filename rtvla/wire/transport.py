@@ -188,11 +188,14 @@ class ShmTransport(Transport):
 
 
 def _copy_arrays(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.copy()
-    if isinstance(obj, dict):
-        return {k: _copy_arrays(v) for k, v in obj.items()}
-    if isinstance(obj, list):
+    t = type(obj)
+    if t is np.ndarray:
+        return obj.copy()  # a view of the reply segment is overwritten by the next reply
+    if t is dict:
+        return {
+            k: _copy_arrays(v) if type(v) in (dict, list, np.ndarray) else v for k, v in obj.items()
+        }
+    if t is list:
         return [_copy_arrays(v) for v in obj]
     return obj
 
