@@ -104,8 +104,14 @@ def cached_run(tmp_path_factory, name: str, mechanism: bool = False):
     return _RUNS[key]
 
 
-def published(t) -> dict[int, np.ndarray]:
-    return {a["tick"]: np.asarray(a["value"]) for a in t["actions"]}
+def published(t, unclipped: bool = False) -> dict[int, np.ndarray]:
+    """Published values by tick; `unclipped`: leave out ticks the safety envelope clipped
+    (the buffer held the unclipped value a plan read before it was published)."""
+    return {
+        a["tick"]: np.asarray(a["value"])
+        for a in t["actions"]
+        if not (unclipped and a.get("clipped"))
+    }
 
 
 def plans_with_chunks(agent, t):
@@ -133,7 +139,7 @@ def published_at(pub: dict, tick: float) -> np.ndarray | None:
 def prefix_agreement(agent, t):
     """For every planned prefix: Y[i] (i < d) equals what was published for its tick, and
     the gap |chunk[i] - Y[i]| for i < d. Returns (number of checked entries, gaps)."""
-    pub = published(t)
+    pub = published(t, unclipped=True)
     spa = agent.strategy.ctx.steps_per_action
     checked, gaps = 0, []
     for p, c in plans_with_chunks(agent, t):
@@ -143,7 +149,8 @@ def prefix_agreement(agent, t):
             if not p.prefix_valid[i] or math.ceil(tick - 1e-9) >= c["ready_tick"]:
                 continue
             value = published_at(pub, tick)
-            assert value is not None
+            if value is None:  # clipped on the way out
+                continue
             np.testing.assert_allclose(p.prefix[i], value, atol=1e-9)
             checked += 1
             gaps.append(float(np.abs(model[i] - p.prefix[i]).max()))
@@ -270,14 +277,14 @@ def test_legato_anchor_puts_the_previous_plan_into_the_chunk(tmp_path_factory):
 
 def test_vlash_injects_the_command_for_tick_k0_plus_d_minus_1(tmp_path_factory):
     _, agent, t = cached_run(tmp_path_factory, "vlash", mechanism=True)
-    pub = published(t)
+    pub = published(t, unclipped=True)
     checked = 0
     for p, c in plans_with_chunks(agent, t):
         if p.future_state is None:
             continue
         assert p.future_tick == p.start_tick + p.delay_ticks - 1
         assert c["delay_estimated"] == p.delay_ticks
-        if p.future_tick < c["ready_tick"]:  # published from the plan it was read from
+        if p.future_tick < c["ready_tick"] and p.future_tick in pub:  # as planned, unclipped
             np.testing.assert_array_equal(p.future_state, pub[p.future_tick])
             checked += 1
     assert checked >= 2
