@@ -144,13 +144,14 @@ def test_command_takes_effect_after_the_configured_delay(delay_ms):
     core = robot.core
     waist = core.layout.arm_qpos[0]
     n_cmd = core.step_of(t_cmd)
-    n_eff = core.step_of(t_cmd + delay_ms / 1000.0)
+    _, at = core.applied[-1]
+    # stochastic rounding: one of the two step boundaries around the effective time
+    assert abs(at - (t_cmd + delay_ms / 1000.0)) < core.dt + 1e-9
+    n_eff = core.step_of(at)
     before = [core.qpos_at_step(n)[waist] for n in range(n_cmd - 5, n_eff + 1)]
     after = core.qpos_at_step(n_eff + 15)[waist]
     assert np.ptp(before) < 1e-4  # nothing moves until the command reaches the actuators
     assert after - before[-1] > 0.01  # then it does
-    _, at = core.applied[-1]
-    assert abs(at - (t_cmd + delay_ms / 1000.0)) <= core.dt / 2 + 1e-9
 
 
 def test_commands_outside_limits_are_clamped_and_counted():
@@ -162,7 +163,7 @@ def test_commands_outside_limits_are_clamped_and_counted():
     robot.command(bad, 0.0)
     assert counts == {"command_clamps": 2}
     assert robot.clamped == 2
-    _, action = robot.core._pending[-1]
+    _, _, action = robot.core._pending[-1]
     assert action[6] == 1.0 and action[1] == pytest.approx(robot.core.layout.joint_low[1])
     with pytest.raises(ValueError, match="shape"):
         robot.command(np.zeros(13), 0.0)

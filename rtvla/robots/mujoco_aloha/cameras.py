@@ -20,7 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; set before the 
 import mujoco
 import numpy as np
 
-from rtvla.robots.delays import DelaySpec
+from rtvla.robots.delays import DelayProcess, DelaySpec
 from rtvla.robots.mujoco_aloha.render_worker import ProcessRenderer, SceneKey
 from rtvla.robots.mujoco_aloha.renderer import FrameRenderer
 
@@ -67,6 +67,8 @@ class CameraRig:
             n: collections.deque(maxlen=16) for n in self.names
         }
         self.rng = np.random.default_rng(0)
+        self._offset: dict[str, DelayProcess] = {}
+        self._readout: dict[str, DelayProcess] = {}
         self.t0 = 0.0
         self._next_index = 0
         self._next_step = 0
@@ -93,6 +95,15 @@ class CameraRig:
     def reset(self, t0: float, qpos0: np.ndarray, rng: np.random.Generator) -> None:
         self.rng = rng
         self.t0 = t0
+        # per camera, its timestamp offset and readout as delay processes (frames in order)
+        self._offset = {
+            n: DelayProcess(self.offset, r, t0)
+            for n, r in zip(self.names, rng.spawn(len(self.names)), strict=True)
+        }
+        self._readout = {
+            n: DelayProcess(self.readout, r, t0)
+            for n, r in zip(self.names, rng.spawn(len(self.names)), strict=True)
+        }
         self._next_index = 0
         self._next_step = 0
         with self._frames_lock:
@@ -116,8 +127,8 @@ class CameraRig:
         if self.pool_size and self._pool_queue is None and self.scene is not None:
             self._start_pool()
         for name in self.names:
-            stamp = t_acq + self.offset.sample(self.rng)
-            received = max(stamp + self.readout.sample(self.rng), self._last_received[name])
+            stamp = t_acq + self._offset[name].at(t_acq)
+            received = max(stamp + self._readout[name].at(t_acq), self._last_received[name])
             self._last_received[name] = received
             frame = Frame(k, t_acq, stamp, received, qpos.copy())
             with self._frames_lock:

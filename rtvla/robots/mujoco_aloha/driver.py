@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rtvla.core.types import Observation
 from rtvla.interfaces.robot import EpisodeStatus, Robot, RobotContext, RobotSpec
+from rtvla.robots.delays import DelayProcess
 from rtvla.robots.mujoco_aloha.cameras import CameraRig
 from rtvla.robots.mujoco_aloha.latency import LatencyChain
 from rtvla.robots.mujoco_aloha.realtime import RealtimePhysics
@@ -152,13 +153,19 @@ class MujocoAlohaRobot(Robot):
         now = self.ctx.clock.now()
         poses = self.task.sample_poses(np.random.default_rng(seed))
         streams = np.random.SeedSequence([self.ctx.seed & 0xFFFFFFFF, seed & 0xFFFFFFFF, 0xA10A])
-        s_state, s_cmd, s_cam = streams.spawn(3)
-        self.rng_state = np.random.default_rng(s_state)
-        self.rng_cmd = np.random.default_rng(s_cmd)
+        s_state, s_cmd, s_cam, s_round = streams.spawn(4)
+        latency = self.params.latency
+        # the state feedback and the command link as delay processes: in order, and the
+        # same distribution at any observation or publish rate
+        self.proprio = DelayProcess(latency.proprio, np.random.default_rng(s_state), now)
+        self.command_delay = DelayProcess(latency.command, np.random.default_rng(s_cmd), now)
+        self._round_carry = float(np.random.default_rng(s_round).random())  # in [0, 1)
         self.core.reset(now, poses)
         self.cams.reset(now, self.core.data.qpos, np.random.default_rng(s_cam))
         self.cams.on_step(0, now, self.core.data.qpos)
         self._last_effective = -np.inf
+        self._last_apply_step = -1
+        self._last_t_state = -np.inf
         self.seed = seed
 
     # --- lifecycle -----------------------------------------------------------------------
@@ -218,7 +225,8 @@ class MujocoAlohaRobot(Robot):
             core = self.core
             if self._physics is None:
                 core.advance_to(now)
-            t_state = min(now - self.params.latency.proprio.sample(self.rng_state), core.time)
+            t_state = min(max(now - self.proprio.at(now), self._last_t_state), core.time)
+            self._last_t_state = t_state
             qpos = core.qpos_at(t_state)
             state = core.layout.state_from_qpos(qpos)
             stamps = {"state": now}
@@ -274,14 +282,20 @@ class MujocoAlohaRobot(Robot):
             self.clamped += n_clamped
             if self.ctx.count is not None:
                 self.ctx.count("command_clamps", n_clamped)
-        delay = self.params.latency.command.sample(self.rng_cmd)
-        effective = max(self._last_effective, publish_time + delay)
+        effective = max(self._last_effective, publish_time + self.command_delay.at(publish_time))
         self._last_effective = effective
-        if self._physics is not None:
-            with self._lock:
-                self.core.queue(effective, limited)
-        else:
-            self.core.queue(effective, limited)
+        lock = self._lock if self._physics is not None else contextlib.nullcontext()
+        with lock:
+            core = self.core
+            # onto the physics grid by error diffusion: the rounding error carries over, so a
+            # fixed 15.3 ms is 15.3 ms on average (within dt / N over N commands), not always
+            # the nearest boundary's 16
+            x = (effective - core.t0) / core.dt
+            n = int(np.floor(x + self._round_carry))
+            self._round_carry += x - n
+            n = max(n, self._last_apply_step)
+            self._last_apply_step = n
+            core.queue(effective, limited, apply_at=core.boundary(n))
         self.commands += 1
 
     # --- episodes ------------------------------------------------------------------------

@@ -45,6 +45,10 @@ class SimCore:
         self.dt = float(model.opt.timestep)
         self.reward_fn = ContactReward(model, task)
         self.reward_every = reward_every
+        # Contacts in `data` after mj_step are those of the step's start (one substep stale);
+        # gym-aloha (dm_control) reads them after a fresh forward pass. Scoring runs that
+        # pass on a scratch copy, so the simulation itself is untouched (bit-exact).
+        self._score_data = mujoco.MjData(model)
         self.capacity = max(8, round(history_s / self.dt) + 2)
         self._hist_q = np.zeros((self.capacity, model.nq))
         self.on_step: Callable[[int, float], None] | None = None  # called after each step
@@ -88,10 +92,15 @@ class SimCore:
 
     # --- commands ------------------------------------------------------------------------
 
-    def queue(self, effective: float, action: np.ndarray) -> None:
-        """Apply `action` (14-D, already clamped) at the step boundary nearest `effective`
-        (never one already simulated). Effective times must be non-decreasing."""
-        self._pending.append((effective, action))
+    def queue(self, effective: float, action: np.ndarray, apply_at: float | None = None) -> None:
+        """Apply `action` (14-D, already clamped) at the step boundary nearest `apply_at`
+        (default: `effective`; never one already simulated). `applied` records `effective`
+        beside the time it took effect. Times must be non-decreasing."""
+        self._pending.append((effective if apply_at is None else apply_at, effective, action))
+
+    def boundary(self, n: int) -> float:
+        """The time of physics step boundary n of this episode."""
+        return self.t0 + n * self.dt
 
     # --- stepping ------------------------------------------------------------------------
 
@@ -106,7 +115,7 @@ class SimCore:
             start = self.time
             # Nearest step boundary: quantization adds no bias to the command delay.
             while self._pending and self._pending[0][0] <= start + 0.5 * self.dt + EPS:
-                effective, action = self._pending.popleft()
+                _, effective, action = self._pending.popleft()
                 self.layout.ctrl_from_action(action, d.ctrl)
                 self.applied.append((effective, start))
             mujoco.mj_step(m, d)
@@ -118,8 +127,20 @@ class SimCore:
                 self.on_step(self.steps, self.time)
         return max(0, todo)
 
+    def fresh_contacts(self) -> mujoco.MjData:
+        """A scratch MjData at the current state with its contacts computed afresh."""
+        d, scratch = self.data, self._score_data
+        scratch.time = d.time
+        scratch.qpos[:] = d.qpos
+        scratch.qvel[:] = d.qvel
+        if self.model.nmocap:
+            scratch.mocap_pos[:] = d.mocap_pos
+            scratch.mocap_quat[:] = d.mocap_quat
+        mujoco.mj_fwdPosition(self.model, scratch)
+        return scratch
+
     def _score(self) -> None:
-        r = self.reward_fn(self.data)
+        r = self.reward_fn(self.fresh_contacts())
         p = self.progress
         p.reward = r
         p.max_reward = max(p.max_reward, r)
