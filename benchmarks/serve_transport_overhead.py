@@ -85,7 +85,8 @@ def robot_request(rng: np.random.Generator, i: int) -> PolicyRequest:
     """What the runtime hands a backend: the robot's camera names, CHW uint8 frames."""
     images = {ALOHA_CAM_MAP[k]: v for k, v in aloha_images(rng).items()}
     state = rng.normal(0, 0.3, 14).astype(np.float32)
-    return PolicyRequest(i, state, images, "pick up the cube", RequestPlan(0, H), i)
+    poses = {"object_poses": np.array([0.1, 0.5, 0.02, 1, 0, 0, 0], np.float32)}  # state config
+    return PolicyRequest(i, state, images, "pick up the cube", RequestPlan(0, H), i, poses)
 
 
 # --- servers (each in its own process) -----------------------------------------------------
@@ -286,39 +287,41 @@ def latency(args) -> dict[str, list[float]]:
 # --- throughput ------------------------------------------------------------------------------
 
 
-async def _client_loop(url: str, seconds: float, seed: int) -> int:
+async def _client_loop(url: str, seconds: float, seed: int) -> tuple[int, list[int]]:
     backend = _remote(url)
     await backend.astart()
     rng = np.random.default_rng(seed)
     req = robot_request(rng, seed)
-    done = 0
+    done, sizes = 0, []
     try:
         await backend.ainfer(req)  # warm-up
         end = time.perf_counter() + seconds
         while time.perf_counter() < end:
-            await backend.ainfer(req)
+            reply = await backend.ainfer(req)
+            sizes.append(int(reply.info.get("batch_size") or 1))
             done += 1
     finally:
         await backend.aclose()
-    return done
+    return done, sizes
 
 
-async def _throughput_clients(url: str, clients: int, seconds: float) -> float:
-    backends = await asyncio.gather(*(_client_loop(url, seconds, i) for i in range(clients)))
-    return sum(backends) / seconds
+async def _throughput_clients(url: str, clients: int, seconds: float) -> tuple[float, float]:
+    results = await asyncio.gather(*(_client_loop(url, seconds, i) for i in range(clients)))
+    sizes = [s for _, ss in results for s in ss]
+    return sum(n for n, _ in results) / seconds, float(np.mean(sizes)) if sizes else 0.0
 
 
 def throughput(args) -> list[tuple[int, bool, float, float]]:
     rows = []
     for batching in (False, True):
-        raw = load_raw(ROOT / "configs" / "serve_aloha.yaml")
+        raw = load_raw(ROOT / "configs" / args.throughput_config)
         raw["policy"]["params"]["checkpoint"] = str(ROOT / raw["policy"]["params"]["checkpoint"])
         raw.update(port=0, batching={"enabled": batching, "window_ms": 5.0, "max_batch": 8})
         proc, urls = start(_serve_rtvla, ServeConfig.model_validate(raw), False)
         try:
             for n in args.clients:
-                rps = uvloop.run(_throughput_clients(urls[0], n, args.throughput_s))
-                rows.append((n, batching, rps, rps / n))
+                rps, size = uvloop.run(_throughput_clients(urls[0], n, args.throughput_s))
+                rows.append((n, batching, rps, size))
                 print(
                     f"  throughput {n} clients, batching {batching}: {rps:.1f}/s", file=sys.stderr
                 )
@@ -332,7 +335,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--calls", type=int, default=1000, help="timed calls per transport")
     p.add_argument("--warmup", type=int, default=50)
-    p.add_argument("--throughput-s", type=float, default=4.0)
+    p.add_argument("--throughput-s", type=float, default=8.0)
+    p.add_argument(
+        "--throughput-config",
+        default="serve_aloha.yaml",
+        help="serve config under configs/ (its robot must match the ALOHA payload)",
+    )
     p.add_argument("--clients", type=int, nargs="+", default=[1, 4, 8])
     p.add_argument("--no-throughput", action="store_true")
     args = p.parse_args()
@@ -366,10 +374,10 @@ def main() -> int:
         + " ".join(f"{b:.2f}" for b in blocks)
     )
     if not args.no_throughput:
-        print("throughput, served camera checkpoint (serve_aloha.yaml, Euler-10), requests/s:")
-        print(f"{'clients':>7} {'batching':>9} {'total':>8} {'per client':>11}")
-        for n, b, rps, per in throughput(args):
-            print(f"{n:>7} {'on' if b else 'off':>9} {rps:8.2f} {per:11.2f}")
+        print(f"throughput, {args.throughput_config} (served checkpoint, its sampler), requests/s:")
+        print(f"{'clients':>7} {'batching':>9} {'total':>8} {'per client':>11} {'mean batch':>11}")
+        for n, b, rps, size in throughput(args):
+            print(f"{n:>7} {'on' if b else 'off':>9} {rps:8.2f} {rps / n:11.2f} {size:11.2f}")
     return 0
 
 

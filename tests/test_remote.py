@@ -130,6 +130,7 @@ async def test_rtvla_client_against_minimal_openpi_and_envelope_servers():
             await ws.send(packb({**out, "payload": reply}))
 
     req = state_request(1)
+    camera = np.random.default_rng(3).integers(0, 256, (224, 224, 3), dtype=np.uint8)
     for handler, params in (
         (openpi_handler, {"framing": "openpi"}),
         (envelope_handler, {"framing": "envelope", "num_steps": 3, "state_dtype": "float64"}),
@@ -144,6 +145,31 @@ async def test_rtvla_client_against_minimal_openpi_and_envelope_servers():
                 again = await backend.ainfer(req)
             finally:
                 await backend.aclose()
+            # images by request name, resized on the client when configured
+            spec = PolicySpec(14, 14, 0.02, ("top",))
+            resizing = await asyncio.to_thread(
+                build_policy,
+                "remote",
+                {
+                    "url": f"ws://127.0.0.1:{port}",
+                    "horizon": 10,
+                    "cameras": {"top": "cam_high"},
+                    "image_size": 64,
+                    **params,
+                },
+                None,
+                None,
+                spec,
+            )
+            try:
+                assert resizing.required_inputs == {"state", "image:top"}
+                with_image = PolicyRequest(9, req.state, {"top": camera}, "x", req.plan, 1)
+                await resizing.ainfer(with_image)
+            finally:
+                await resizing.aclose()
+        sent = seen[-1]["payload"] if params["framing"] == "envelope" else seen[-1]
+        assert sent["images"]["cam_high"].shape == (3, 64, 64)
+        assert sent["images"]["cam_high"].dtype == np.uint8
         np.testing.assert_allclose(
             reply.actions,
             actions_for(
@@ -164,7 +190,7 @@ async def test_rtvla_client_against_minimal_openpi_and_envelope_servers():
         else:
             assert seen[0]["payload"]["num_steps"] == 3
             assert seen[0]["payload"]["state"].dtype == np.float64
-            assert [m["request_id"] for m in seen] == [0, 1]
+            assert [m["request_id"] for m in seen[:2]] == [0, 1]
 
 
 def test_clock_offset_from_asymmetric_exchanges():

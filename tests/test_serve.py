@@ -342,3 +342,33 @@ async def test_batching_gives_each_client_its_own_sequential_result():
         np.testing.assert_allclose(reply["actions"], expected(local, obs, seed), atol=1e-5)
     # distinct seeds and observations: distinct results
     assert not np.allclose(replies[0]["actions"], replies[1]["actions"])
+
+
+async def test_fair_order_one_request_per_connection_per_round():
+    """A client that queues many requests cannot starve the others: each batch takes the
+    oldest waiting request of each connection in turn."""
+    from rtvla.serve.batcher import Batcher
+    from rtvla.serve.engine import Engine
+    from rtvla.serve.requests import ParsedRequest
+
+    backend = build_policy("scripted", {"horizon": 5}, None, None, PolicySpec(14, 14, 0.02))
+    batcher = Batcher(Engine(backend), window_s=0.2, max_batch=2, clients=lambda: 3)
+    batcher.start()
+    done: list[str] = []
+
+    async def submit(conn: int, tag: str):
+        req = PolicyRequest(0, np.zeros(14), {}, "", RequestPlan(0, 5), 0)
+        outcome, queue_s = await batcher.submit(conn, ParsedRequest(req, None, None, False, False))
+        assert outcome.error is None and outcome.actions.shape == (5, 14) and queue_s >= 0
+        done.append(tag)
+
+    try:
+        # all queued before the batcher runs: a0..a3 from one connection, then b and c
+        tasks = [asyncio.create_task(submit(1, f"a{i}")) for i in range(4)]
+        tasks += [asyncio.create_task(submit(2, "b")), asyncio.create_task(submit(3, "c"))]
+        await asyncio.gather(*tasks)
+    finally:
+        await batcher.stop()
+    assert batcher.batch_sizes == [2, 2, 2]
+    # b rides in the first batch, c in the second, not after all of a's requests
+    assert done == ["a0", "b", "a1", "c", "a2", "a3"]

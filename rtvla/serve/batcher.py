@@ -92,17 +92,21 @@ class Batcher:
         return await waiting.future
 
     async def _execute(self, items: list[ParsedRequest]) -> list[Outcome]:
-        started = time.perf_counter()
         try:
             if self.inline or self._fast():
-                outcomes = self.engine.run(items)
+                outcomes, compute_s = self._timed_run(items)
             else:
                 loop = asyncio.get_running_loop()
-                outcomes = await loop.run_in_executor(self._pool, self.engine.run, items)
+                outcomes, compute_s = await loop.run_in_executor(self._pool, self._timed_run, items)
         except Exception as exc:  # the engine reports per-request errors itself
-            outcomes = [Outcome(error=f"{type(exc).__name__}: {exc}") for _ in items]
-        self._recent.append(time.perf_counter() - started)
+            return [Outcome(error=f"{type(exc).__name__}: {exc}") for _ in items]
+        self._recent.append(compute_s)  # compute only: a slow hand-off must not count
         return outcomes
+
+    def _timed_run(self, items: list[ParsedRequest]) -> tuple[list[Outcome], float]:
+        start = time.perf_counter()
+        outcomes = self.engine.run(items)
+        return outcomes, time.perf_counter() - start
 
     def _note(self, size: int) -> None:
         self.batches += 1
