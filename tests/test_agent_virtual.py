@@ -78,8 +78,10 @@ def test_naive_async_publishes_latest_chunk_for_each_tick(tmp_path):
     # Back-to-back inference with ~60 ms model time + ~26 ms feedback delay: d is 4-6 ticks.
     delays = [c["delay"] for c in ordered]
     assert min(delays) >= 3 and max(delays) <= 7
-    # Async execution never stops: no holds at all once the first chunk arrived.
-    assert not any(a["hold"] for a in t["actions"])
+    # Async execution never stops: the only holds are before the first chunk arrived (the
+    # driver's safe hold, if it names one).
+    first_chunk = min(c["ready_tick"] for c in chunks.values())
+    assert not any(a["hold"] for a in t["actions"] if a["tick"] >= first_chunk)
 
 
 def test_sync_stops_infers_and_executes_whole_prefix(tmp_path):

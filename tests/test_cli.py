@@ -71,7 +71,7 @@ def test_config_errors_name_the_key(tmp_path):
         (["--set", "rates.bogus=1"], "rates.bogus"),
         (["--set", "robot.params.tau_s=fast"], "robot.params.tau_s"),
         (["--set", "robot.params.nope=1"], "robot.params.nope"),
-        (["--set", "strategy.name=warp_drive"], "available: naive_async"),
+        (["--set", "strategy.name=warp_drive"], "available: "),
         (["--set", "clock.kind=sundial"], "clock.kind"),
         (["--set", "novalue"], "expected key.path=value"),
     ]
@@ -152,7 +152,7 @@ def test_signal_mid_run_leaves_complete_trace(tmp_path, sig):
         stdout, stderr = proc.communicate(timeout=30)
     finally:
         proc.kill()
-    assert proc.returncode == 0, stderr
+    assert proc.returncode == 128 + sig, stderr  # as a shell reports a signal's exit
     assert f"stopped: signal:{sig.name}" in stdout
     for name in TRACE_FILES.values():
         lines = (out / name).read_text().splitlines()

@@ -44,9 +44,9 @@ def flag_overrides(args: argparse.Namespace, flags: dict[str, str]) -> list[str]
     ]
 
 
-def fail(message: str) -> int:
+def fail(message: str, code: int = 2) -> int:
     print(f"rtvla: error: {message}", file=sys.stderr)
-    return 2
+    return code
 
 
 def load(args: argparse.Namespace, extra: Iterable[str] = ()) -> RunConfig:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 from rtvla import logs
@@ -69,6 +70,20 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+# Exit codes: 0 the run ended as configured; 1 an error; 2 a bad config or start-up refusal;
+# 74 (EX_IOERR) the trace could not be written; 128 + N a signal N stopped it (130 SIGINT,
+# 143 SIGTERM), as shells report a process killed by that signal.
+EXIT_CODES = {"trace_failed": 74, "signal:SIGINT": 130, "signal:SIGTERM": 143, "error": 1}
+
+
+def exit_code(stop_reason: str, error: str | None) -> int:
+    return EXIT_CODES.get(stop_reason, 1 if error else 0)
+
+
+def _terminate_during_start_up(signum, frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 def handle(args: argparse.Namespace) -> int:
     try:
         config = load(args, _overrides(args))
@@ -77,13 +92,22 @@ def handle(args: argparse.Namespace) -> int:
     logs.configure(config.log.format, config.log.level)
     from rtvla.runtime.agent import Agent, StartupError
 
+    # Until the agent's loop installs its own handlers, SIGTERM ends start-up (model loading)
+    # at once, before the robot was touched; SIGINT does so as KeyboardInterrupt.
+    previous = signal.signal(signal.SIGTERM, _terminate_during_start_up)
     try:
         agent = Agent(config, run_dir=args.out)
     except (StartupError, PluginError, ParamsError, ValueError) as exc:
         return fail(str(exc))
+    except KeyboardInterrupt:
+        return fail("interrupted during start-up, before the robot was started", code=130)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     result = agent.run()
     print(format_summary(result.summary))
+    code = exit_code(result.stop_reason, result.error)
     if result.error:
         fail(f"run stopped by an error: {result.error}")
-        return 1
-    return 0
+    elif code:
+        fail(f"run stopped: {result.stop_reason}", code=code)
+    return code

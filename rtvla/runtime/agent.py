@@ -87,11 +87,18 @@ class Agent:
         self.grid: TickGrid | None = None  # anchored when the run starts
         self.status_url: str | None = None
         self._stop: asyncio.Event | None = None  # created on the loop
+        self._early_stop: str | None = None
         self._stop_reason = "completed"
         self.error: str | None = None
         self._build()
         # Opened only once everything is built: a run refused at start-up leaves no empty trace.
-        self.trace = TraceWriter(self.run_dir, self.clock.now)
+        try:
+            self.trace = TraceWriter(self.run_dir, self.clock.now, self._trace_failed)
+            self.trace.write_config(self.resolved_config())
+        except OSError as exc:  # not writable, disk full: refuse before anything moves
+            if getattr(self, "trace", None) is not None:
+                self.trace.discard()
+            raise StartupError(f"cannot write the trace to {self.run_dir}: {exc}") from exc
 
     # --- construction --------------------------------------------------------------------
 
@@ -166,8 +173,15 @@ class Agent:
     def resolved_config(self) -> dict:
         return self.config.model_dump(mode="json")
 
+    def _trace_failed(self, why: str) -> None:
+        self.error = why
+        log.error("trace failed: stopping the run", error=why)
+        self.request_stop("trace_failed")
+
     def request_stop(self, reason: str) -> None:
-        if self._stop is not None and not self._stop.is_set():
+        if self._stop is None:  # before the loop runs: honoured as soon as it does
+            self._early_stop = self._early_stop or reason
+        elif not self._stop.is_set():
             self._stop_reason = reason
             self._stop.set()
 
@@ -177,6 +191,8 @@ class Agent:
 
     async def arun(self) -> RunResult:
         self._stop = asyncio.Event()
+        if self._early_stop is not None:
+            self.request_stop(self._early_stop)
         loop = asyncio.get_running_loop()
         installed = []
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -186,7 +202,6 @@ class Agent:
         status = None
         saved_scheduling = None
         try:
-            self.trace.write_config(self.resolved_config())
             self.trace.event("start", clock=self.clock.kind, config=self.config.name)
             if self.config.status.enabled:
                 from rtvla.status.server import StatusServer

@@ -137,7 +137,13 @@ class InferenceLoop:
             timer_deadline = max(timer_deadline, last_send + self.period)
         await self.clock.sleep_until(timer_deadline)
         while True:
-            gate = self.strategy.earliest_request_tick(self.buffer)
+            try:
+                gate = self.strategy.earliest_request_tick(self.buffer)
+            except Exception as exc:  # a plugin bug: no request until it answers again
+                self.stats.errors += 1
+                self.trace.event("error", source="strategy.earliest_request_tick", error=repr(exc))
+                await self.clock.sleep_until(self.clock.now() + self.config.error_backoff_s)
+                continue
             if gate is None or self.grid.due(gate) <= self.clock.now():
                 return self.clock.now()
             await self.clock.sleep_until(self.grid.due(gate))

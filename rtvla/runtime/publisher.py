@@ -99,7 +99,7 @@ class Publisher:
         if entry is not None and self.health != DEGRADED:
             return entry.value, entry.provenance, False
         if self.last is not None:
-            value = np.asarray(self.strategy.hold(tick, self.last), dtype=np.float64)
+            value = self._strategy_hold(tick)
             if self.envelope is not None:
                 value = self.envelope.hold_target(value)
             return value, (), True
@@ -108,6 +108,22 @@ class Publisher:
             self.trace.event("safe_hold", tick=tick, episode=self.episode)
             return np.asarray(safe, dtype=np.float64), (), True
         return None
+
+    def _strategy_hold(self, tick: int) -> np.ndarray:
+        """The strategy's hold; if its code raises, the last command (and the error is
+        reported): a plugin bug must not leave the robot without a command mid-motion."""
+        assert self.last is not None
+        try:
+            return np.asarray(self.strategy.hold(tick, self.last), dtype=np.float64)
+        except Exception as exc:
+            self._plugin_error("hold", exc)
+            return self.last.value
+
+    def _plugin_error(self, hook: str, exc: Exception) -> None:
+        self.stats.errors += 1
+        self.stats.count("strategy_hook_errors")
+        self.trace.event("error", source=f"strategy.{hook}", error=repr(exc))
+        log.error("strategy hook failed", hook=hook, error=repr(exc))
 
     def publish(self, tick: int) -> PublishedAction | None:
         self._check_watchdog()
@@ -144,7 +160,10 @@ class Publisher:
         self.stats.publish_lateness.append(action.lateness)
         self.stats.buffer_depth = len(self.buffer)
         self.trace.action(action, self.episode)
-        self.strategy.on_publish(action)
+        try:
+            self.strategy.on_publish(action)
+        except Exception as exc:
+            self._plugin_error("on_publish", exc)
         return action
 
     def _note_hold_run(self, action: PublishedAction) -> None:

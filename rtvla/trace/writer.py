@@ -8,8 +8,10 @@ make a 500 Hz tick late.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 from pathlib import Path
 from typing import IO, Any
 
@@ -55,35 +57,64 @@ def _plain(value: Any) -> Any:
 class TraceWriter:
     """Trace records for one run. With `run_dir=None` it records nothing (trace disabled)."""
 
-    def __init__(self, run_dir: Path | None, clock_now=None) -> None:
+    def __init__(self, run_dir: Path | None, clock_now=None, on_failure=None) -> None:
         self.run_dir = run_dir
         self._files: dict[str, IO[bytes]] = {}
+        self._good: dict[str, int] = {}  # bytes of each file known to be whole lines
         self._now = clock_now or (lambda: float("nan"))
+        self.failure: str | None = None
+        self.on_failure = on_failure
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
             for kind, name in TRACE_FILES.items():
-                self._files[kind] = open(run_dir / name, "wb")  # noqa: SIM115
+                # Unbuffered: each line is one write, so a refused write leaves no bytes
+                # waiting in a buffer, and the file can be cut back to whole lines.
+                self._files[kind] = open(run_dir / name, "wb", buffering=0)  # noqa: SIM115
+                self._good[kind] = 0
 
     @property
     def enabled(self) -> bool:
         return self.run_dir is not None
 
     def write(self, kind: str, record: dict[str, Any]) -> None:
+        """Append one line. If the disk refuses it (full, quota, file size limit), the partial
+        line is cut off, nothing more is written, and `on_failure` is told: every line
+        already in the files still parses."""
         f = self._files.get(kind)
-        if f is None:
+        if f is None or self.failure is not None:
             return
-        f.write(orjson.dumps(record, default=_fallback, option=_ORJSON_OPTIONS))
-        f.flush()
+        line = orjson.dumps(record, default=_fallback, option=_ORJSON_OPTIONS)
+        try:
+            view = memoryview(line)
+            while view:  # a raw write may take fewer bytes than offered
+                view = view[f.write(view) :]
+        except OSError as exc:
+            self._fail(kind, exc)
+            return
+        self._good[kind] += len(line)
+
+    def _fail(self, kind: str, exc: OSError) -> None:
+        self.failure = f"writing {TRACE_FILES[kind]} failed: {exc}"
+        for name, f in self._files.items():
+            with contextlib.suppress(OSError):
+                os.ftruncate(f.fileno(), self._good[name])  # drop a half-written line
+        if self.on_failure is not None:
+            self.on_failure(self.failure)
 
     def write_config(self, resolved: dict[str, Any]) -> None:
         if self.run_dir is not None:
             (self.run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
 
     def write_summary(self, summary: dict[str, Any]) -> None:
+        """Atomically; on a full disk the old summary (or none) stays, never half of one."""
         if self.run_dir is not None:
             tmp = self.run_dir / "summary.json.tmp"
-            tmp.write_text(json.dumps(_plain(summary), indent=2))
-            tmp.replace(self.run_dir / "summary.json")
+            try:
+                tmp.write_text(json.dumps(_plain(summary), indent=2))
+                tmp.replace(self.run_dir / "summary.json")
+            except OSError as exc:
+                tmp.unlink(missing_ok=True)
+                self.failure = self.failure or f"writing summary.json failed: {exc}"
 
     def event(self, kind: str, **fields: Any) -> None:
         self.write("events", {"t": self._now(), "event": kind, **fields})
@@ -165,9 +196,18 @@ class TraceWriter:
         if count > 0:
             self.event(kind, first=first, count=count, episode=episode)
 
+    def discard(self) -> None:
+        """Close and remove what this writer created (a run refused at start-up)."""
+        self.close()
+        if self.run_dir is None:
+            return
+        for name in [*TRACE_FILES.values(), "config.yaml"]:
+            (self.run_dir / name).unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            self.run_dir.rmdir()  # only if nothing else is in it
+
     def close(self) -> None:
         for f in self._files.values():
-            f.flush()
             f.close()
         self._files.clear()
 
