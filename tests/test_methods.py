@@ -77,6 +77,8 @@ def run_method(
             **patch,
         },
     )
+    if "sampler" in patch:  # a different sampler: its own params, not merged with the old
+        raw["sampler"] = patch["sampler"]
     agent = Agent(validate(raw), run_dir=out)
     result = agent.run()
     assert result.summary["errors"] == 0, result.summary
@@ -288,3 +290,43 @@ def test_vlash_injects_the_command_for_tick_k0_plus_d_minus_1(tmp_path_factory):
             np.testing.assert_array_equal(p.future_state, pub[p.future_tick])
             checked += 1
     assert checked >= 2
+
+
+# --- samplers and start-up checks -------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["temporal_smoothing", "legato", "rtc", "training_time_rtc"])
+def test_methods_run_with_the_two_stage_sampler(tmp_path, name):
+    """The report's Table 7 combines two-stage with Legato and Temporal Smoothing; the hooks
+    work on its grid too (RTC guides both of its steps, the prefix is painted or anchored)."""
+    ckpt = config_checkpoint(name)
+    agent, t = run_method(
+        tmp_path,
+        name,
+        seconds=1.6,
+        checkpoint=ckpt if ckpt.exists() else DEFAULT_CKPT,
+        sampler={"name": "two_stage", "params": {}},
+        clock={"model_latency": {"kind": "normal", "ms": 22.0, "std_ms": 2.2}},
+    )
+    assert check_run(tmp_path) == []
+    assert len(t["chunks"]) >= 2
+    if name in ("legato", "training_time_rtc"):
+        checked, gaps = prefix_agreement(agent, t)
+        assert checked >= 1 and gaps.max() < 1e-5
+
+
+@pytest.mark.parametrize(
+    ("name", "feature"),
+    [
+        ("rtc", "rtc_guidance"),
+        ("training_time_rtc", "prefix_inpainting"),
+        ("legato", "legato_anchor"),
+        ("vlash", "future_state"),
+    ],
+)
+def test_a_backend_without_the_needed_feature_is_refused_at_start_up(tmp_path, name, feature):
+    from tests.helpers import run_agent
+
+    with pytest.raises(Exception, match=feature):
+        run_agent(tmp_path, duration_s=0.5, strategy={"name": name})
