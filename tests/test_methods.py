@@ -45,12 +45,12 @@ TRAINED = {"training_time_rtc", "legato", "vlash"}
 RATES = {
     "naive_async": 1,
     "temporal_smoothing": 3,
+    "temporal_ensembling": 3,
     "rtc": 3,
     "training_time_rtc": 1,
     "legato": 2,
     "vlash": 2,
     "sync": None,
-    "temporal_ensembling": None,
 }
 NFE = {"legato": 5}
 SECONDS = 2.5
@@ -217,7 +217,7 @@ def test_ensembling_trace_weighs_predictions_exp_minus_m_j(tmp_path_factory):
         w = np.exp(-m * np.arange(len(prov)))
         np.testing.assert_allclose([p["weight"] for p in prov], w / w.sum(), rtol=1e-9)
         sizes.append(len(prov))
-    assert max(sizes) >= 10  # back-to-back inference: many predictions per tick
+    assert max(sizes) >= 4  # 3 Hz inference, chunks of 1.67 s: about 5 predictions per tick
 
 
 def test_smoothing_trace_ramps_the_new_chunk_in_over_the_overlap(tmp_path_factory):

@@ -1,10 +1,13 @@
-# Legato on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
-# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# Legato.
+# MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
+# latency chain on (its defaults are the report's Table 1), model latency
 # 36.8 +- 3.7 ms at 5 NFE (T(N) = 12.06 + 4.95 N ms; std scaled alike);
-# inference 2 Hz, 5 NFE (the report's Table 3); publish 50 Hz (the sim's control rate).
-# Needs checkpoints/methods/legato.pt (the `legato` objective, configs/train_legato.yaml);
+# inference 2 Hz, 5 NFE (the report's Table 3);
+# publish 50 Hz (the sim's control rate).
+# Needs checkpoints/methods/legato.pt
+# (the `legato` objective, configs/train_legato.yaml);
 # the default checkpoint was not trained for this method and cannot stand in.
-#   rtvla run configs/methods/legato.yaml                # 3 episodes, one per cube condition
+#   rtvla run configs/methods/legato.yaml          # 3 episodes, one per cube condition
 #   rtvla run configs/methods/legato.yaml --episodes 30 --set seed=1000 --no-status
 # Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
 # (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in

@@ -1,10 +1,12 @@
-# Inference-time RTC on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
-# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# Inference-time RTC.
+# MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
+# latency chain on (its defaults are the report's Table 1), model latency
 # 107.1 +- 10.8 ms: the cost model T = T_cond + N k T_step
 # with 12.06 and 4.95 ms and k = 1.92, the cost of a guided (vjp) step in plain steps
 # measured by benchmarks/sampler_cost.py (this CPU, 1 thread; std scaled alike);
-# inference 3 Hz (the report's Table 3); publish 50 Hz (the sim's control rate).
-#   rtvla run configs/methods/rtc.yaml                # 3 episodes, one per cube condition
+# inference 3 Hz (the report's Table 3);
+# publish 50 Hz (the sim's control rate).
+#   rtvla run configs/methods/rtc.yaml          # 3 episodes, one per cube condition
 #   rtvla run configs/methods/rtc.yaml --episodes 30 --set seed=1000 --no-status
 # Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
 # (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in

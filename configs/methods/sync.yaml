@@ -1,8 +1,10 @@
-# Synchronous execution (reference) on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
-# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# Synchronous execution (reference).
+# MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
+# latency chain on (its defaults are the report's Table 1), model latency
 # 61.6 +- 6.2 ms at 10 NFE;
-# inference whenever the robot has executed its chunk (no rate); publish 50 Hz (the sim's control rate).
-#   rtvla run configs/methods/sync.yaml                # 3 episodes, one per cube condition
+# inference whenever the robot has executed its chunk (no rate);
+# publish 50 Hz (the sim's control rate).
+#   rtvla run configs/methods/sync.yaml          # 3 episodes, one per cube condition
 #   rtvla run configs/methods/sync.yaml --episodes 30 --set seed=1000 --no-status
 # Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
 # (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in

@@ -1,9 +1,11 @@
-# Temporal ensembling (ACT; reference) on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
-# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# Temporal ensembling (ACT; reference).
+# MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
+# latency chain on (its defaults are the report's Table 1), model latency
 # 61.6 +- 6.2 ms at 10 NFE;
-# inference back to back
-# (ACT queries every step; here as often as the round trip allows); publish 50 Hz (the sim's control rate).
-#   rtvla run configs/methods/temporal_ensembling.yaml                # 3 episodes, one per cube condition
+# inference 3 Hz (not in the report's Table 3; as configs/eval_paper.yaml. ACT queries
+# every step: `--set rates.inference_hz=null` runs back to back, ~15 calls/s here);
+# publish 50 Hz (the sim's control rate).
+#   rtvla run configs/methods/temporal_ensembling.yaml          # 3 episodes, one per cube condition
 #   rtvla run configs/methods/temporal_ensembling.yaml --episodes 30 --set seed=1000 --no-status
 # Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
 # (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in
@@ -19,7 +21,7 @@ clock:
   model_latency: {kind: normal, ms: 61.6, std_ms: 6.2}
 rates:
   observation_hz: 50
-  inference_hz: null
+  inference_hz: 3
   publish_hz: 50
 resample: {time_scale: 0.6}
 delay: {statistic: max, window: 10, initial_ms: 150, margin_ms: 0}

@@ -1,10 +1,13 @@
-# Training-time RTC on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
-# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# Training-time RTC.
+# MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
+# latency chain on (its defaults are the report's Table 1), model latency
 # 61.6 +- 6.2 ms at 10 NFE;
-# inference 1 Hz (the report's Table 3); publish 50 Hz (the sim's control rate).
-# Needs checkpoints/methods/training_time_rtc.pt (the `training_time_rtc` objective, configs/train_training_time_rtc.yaml);
+# inference 1 Hz (the report's Table 3);
+# publish 50 Hz (the sim's control rate).
+# Needs checkpoints/methods/training_time_rtc.pt
+# (the `training_time_rtc` objective, configs/train_training_time_rtc.yaml);
 # the default checkpoint was not trained for this method and cannot stand in.
-#   rtvla run configs/methods/training_time_rtc.yaml                # 3 episodes, one per cube condition
+#   rtvla run configs/methods/training_time_rtc.yaml          # 3 episodes, one per cube condition
 #   rtvla run configs/methods/training_time_rtc.yaml --episodes 30 --set seed=1000 --no-status
 # Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
 # (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in

@@ -1,10 +1,13 @@
-# VLASH on MuJoCo ALOHA transfer cube, in virtual time with the report's timing:
-# the driver's latency chain on (its defaults are the report's Table 1), model latency
+# VLASH.
+# MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
+# latency chain on (its defaults are the report's Table 1), model latency
 # 61.6 +- 6.2 ms at 10 NFE;
-# inference 2 Hz (the report's Table 3); publish 50 Hz (the sim's control rate).
-# Needs checkpoints/methods/vlash.pt (the `vlash` objective, configs/train_vlash.yaml);
+# inference 2 Hz (the report's Table 3);
+# publish 50 Hz (the sim's control rate).
+# Needs checkpoints/methods/vlash.pt
+# (the `vlash` objective, configs/train_vlash.yaml);
 # the default checkpoint was not trained for this method and cannot stand in.
-#   rtvla run configs/methods/vlash.yaml                # 3 episodes, one per cube condition
+#   rtvla run configs/methods/vlash.yaml          # 3 episodes, one per cube condition
 #   rtvla run configs/methods/vlash.yaml --episodes 30 --set seed=1000 --no-status
 # Chunk duration: the policy predicts 50 actions at 50 Hz (1 s); the report's chunks span 1.67 s
 # (50 actions at 30 Hz), so at 1 Hz inference 1 s chunks would never overlap. As in
