@@ -1,7 +1,9 @@
 # The report's comparison (sec. 6.1.3, Tables 3, 4, 5/7) adapted to the MuJoCo ALOHA sim:
 # all eight methods, the three transfer-cube conditions, 10 paired trials each (seeds
 # 1000.., held-out scenes), the report's latencies (driver latency chain = its Table 1; model
-# 61.6 +- 6.2 ms at 10 NFE, 36.8 ms at Legato's 5 NFE), virtual time.
+# 61.6 +- 6.2 ms at 10 NFE, 36.8 ms at Legato's 5 NFE; RTC's guided steps 107.1 ms, the cost
+# configs/methods/rtc.yaml states), virtual time. Method parameters, rates and checkpoints are
+# those of configs/methods/*.yaml; temporal ensembling infers back to back, sync too.
 #   rtvla eval configs/eval_paper.yaml                      # the full table, prints wall time
 #   rtvla eval configs/eval_paper.yaml --set trials=1       # a quick run
 #
@@ -25,6 +27,7 @@ run:
   clock: {kind: virtual}
   rates: {observation_hz: 30, publish_hz: 30}
   resample: {time_scale: 0.6}
+  delay: {statistic: max, window: 10, initial_ms: 150, margin_ms: 0}
   robot:
     name: mujoco_aloha
     params:
@@ -49,22 +52,21 @@ methods:
     rates: {inference_hz: 1}
     model_latency: {kind: normal, ms: 61.6, std_ms: 6.2}
   - label: temporal_ensembling
-    strategy: {name: temporal_ensembling}
+    strategy: {name: temporal_ensembling, params: {m: 0.01}}
     sampler: {name: euler, params: {steps: 10}}
-    rates: {inference_hz: 3}
     model_latency: {kind: normal, ms: 61.6, std_ms: 6.2}
   - label: temporal_smoothing
     paper: temporal_smoothing
-    strategy: {name: temporal_smoothing}
+    strategy: {name: temporal_smoothing, params: {min_overlap: 8}}
     sampler: {name: euler, params: {steps: 10}}
     rates: {inference_hz: 3}
     model_latency: {kind: normal, ms: 61.6, std_ms: 6.2}
   - label: rtc
     paper: rtc
-    strategy: {name: rtc}
+    strategy: {name: rtc, params: {schedule: exp, beta: 5.0, guidance: vjp}}
     sampler: {name: euler, params: {steps: 10}}
     rates: {inference_hz: 3}
-    model_latency: {kind: normal, ms: 61.6, std_ms: 6.2}
+    model_latency: {kind: normal, ms: 107.1, std_ms: 10.8}  # guided steps: + one VJP each
   - label: training_time_rtc
     paper: training_time_rtc
     strategy: {name: training_time_rtc}
@@ -74,14 +76,14 @@ methods:
     model_latency: {kind: normal, ms: 61.6, std_ms: 6.2}
   - label: legato
     paper: legato
-    strategy: {name: legato}
+    strategy: {name: legato, params: {ramp: 10}}
     sampler: {name: euler, params: {steps: 5}}
     checkpoint: checkpoints/methods/legato.pt
     rates: {inference_hz: 2, publish_hz: 50}
     model_latency: {kind: normal, ms: 36.8, std_ms: 3.7}
   - label: legato_fast
     paper: legato
-    strategy: {name: legato}
+    strategy: {name: legato, params: {ramp: 10}}
     sampler: {name: euler, params: {steps: 5}}
     checkpoint: checkpoints/methods/legato.pt
     rates: {inference_hz: 2, publish_hz: 50}

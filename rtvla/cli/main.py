@@ -19,9 +19,9 @@ from rtvla.cli import (
 
 COMMANDS = [run_cmd, config_cmd, plugins_cmd, train_cmd, offline_cmd, collect_cmd, serve_cmd]
 
-from rtvla.cli import eval_cmd, report_cmd  # noqa: E402  (evaluation subcommands)
+from rtvla.cli import calibrate_cmd, eval_cmd, report_cmd  # noqa: E402  (evaluation)
 
-COMMANDS += [eval_cmd, report_cmd]
+COMMANDS += [eval_cmd, report_cmd, calibrate_cmd]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -427,3 +427,114 @@ def write_result(result: dict, out_dir: str | Path) -> Path:
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(path)
     return path
+
+
+# --- the closing table: estimates beside what was injected ---------------------------------
+
+
+def injected_means(cfg: CalibrateConfig) -> dict[str, float]:
+    """The configured latency chain's means (ms): what the sim injected."""
+    from rtvla.robots.mujoco_aloha.driver import MujocoAlohaParams
+
+    lat = MujocoAlohaParams.model_validate(cfg.robot.params).latency
+    return {
+        "camera_offset": lat.camera_offset.mean_s * 1e3,
+        "camera_readout": lat.camera_readout.mean_s * 1e3,
+        "proprio": lat.proprio.mean_s * 1e3,
+        "command": lat.command.mean_s * 1e3,
+    }
+
+
+def servo_reference(cfg: CalibrateConfig) -> list[float]:
+    """The joint's own response per frequency (ms): the same motion with the transport delay
+    off, the true joint angle against the command (the project's servo measurement; used for
+    the 'injected' column only, never by the estimate)."""
+    params = dict(cfg.robot.params)
+    latency = dict(params.get("latency") or {})
+    latency["command"] = {"kind": "off"}
+    params["latency"] = latency
+    ref = cfg.model_copy(update={"robot": RobotRef(name=cfg.robot.name, params=params)})
+    ref = ref.model_copy(update={"marker_camera": cfg.marker_camera})
+    _, rec = calibrate(ref, truth=True)
+    return truth_lag_ms(rec, ref)
+
+
+def comparison(
+    result: dict,
+    cfg: CalibrateConfig,
+    servo_off_ms: list[float] | None = None,
+    joint_lag_ms: list[float] | None = None,
+) -> list[dict]:
+    """Rows: component, estimated mean/std, injected mean, error.
+
+    Injected: the configured mean for the camera and feedback delays; for command-to-motion,
+    the transport delay plus the joint servo's response as the project measures it in the
+    same session (the simulator's joint angle against the command, `joint_lag_ms`; never
+    used by the estimate). `servo_off_ms` is the servo's response with the transport delay
+    off: a jittered transport shifts the servo's phase, so transport mean + servo_off is not
+    the same thing, and both are shown.
+    """
+    inj = injected_means(cfg)
+    comp = result["components"]
+    rows = []
+    for cam, o in comp["camera_offset"].items():
+        if o:
+            rows.append({"component": "camera timestamp offset " + cam, "est": o,
+                         "injected": inj["camera_offset"]})  # fmt: skip
+    for cam, o in comp["camera_readout"].items():
+        if o:
+            rows.append({"component": "image readout " + cam, "est": o,
+                         "injected": inj["camera_readout"]})  # fmt: skip
+    if comp["proprio"]:
+        rows.append({"component": "proprioceptive feedback", "est": comp["proprio"],
+                     "injected": inj["proprio"]})  # fmt: skip
+    good = [p for p in comp["per_frequency"] if "error" not in p]
+    for i, p in enumerate(good):
+        lag = joint_lag_ms[i] if joint_lag_ms is not None and i < len(joint_lag_ms) else None
+        off = servo_off_ms[i] if servo_off_ms is not None and i < len(servo_off_ms) else None
+        rows.append(
+            {
+                "component": f"command-to-motion at {p['frequency_hz']:g} Hz",
+                "est": {"mean": p["command_to_motion_ms"], "std": None},
+                "injected": lag,
+                "servo": None if lag is None else lag - inj["command"],
+                "servo_off": off,
+                "transport": None if off is None else p["command_to_motion_ms"] - off,
+            }
+        )
+    out = []
+    for r in rows:
+        est, injected = r["est"], r["injected"]
+        out.append(
+            {
+                "component": r["component"],
+                "estimated_mean_ms": est["mean"],
+                "estimated_std_ms": est.get("std"),
+                "injected_mean_ms": injected,
+                "servo_response_ms": r.get("servo"),
+                "servo_response_transport_off_ms": r.get("servo_off"),
+                "transport_estimate_ms": r.get("transport"),
+                "error_ms": None if injected is None else est["mean"] - injected,
+            }
+        )
+    return out
+
+
+def render_table(rows: list[dict]) -> str:
+    lines = [
+        "| component | estimated mean ms | std ms | injected mean ms | servo response ms | "
+        "servo, transport off ms | transport estimate ms | error ms |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def f(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
+    for r in rows:
+        lines.append(
+            f"| {r['component']} | {f(r['estimated_mean_ms'])} | {f(r['estimated_std_ms'])} | "
+            f"{f(r['injected_mean_ms'])} | {f(r['servo_response_ms'])} | "
+            f"{f(r['servo_response_transport_off_ms'])} | {f(r['transport_estimate_ms'])} | "
+            f"{f(r['error_ms'])} |"
+        )
+    return "\n".join(lines)

@@ -82,7 +82,8 @@ def success_bars(res: dict, out: Path) -> Path:
     lo = np.array([m["wilson"][0] for m in res["methods"]])
     hi = np.array([m["wilson"][1] for m in res["methods"]])
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(labels)), 4))
-    ax.bar(labels, rate, yerr=[rate - lo, hi - rate], capsize=4, color="tab:blue")
+    err = np.clip([rate - lo, hi - rate], 0.0, None)  # float rounding at 0 and 1
+    ax.bar(labels, rate, yerr=err, capsize=4, color="tab:blue")
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success rate (95% Wilson)")
     ax.set_title(f"{res['name']}: success")

@@ -183,29 +183,36 @@ def _extreme(rows: list[dict], target: dict, what: str, highest: bool) -> tuple[
 
 
 def orderings(res: dict) -> list[str]:
-    """The report's four orderings, each confirmed or not by this run."""
+    """The report's four orderings, each confirmed or not by this run.
+
+    Each report method is represented by its first row (`paper` field); a second reading of
+    the same method (Legato's two) is checked in the Legato orderings only, in its place.
+    """
     paper = _by_paper(res)
-    compared = [m for rows in paper.values() for m in rows]
+    primary = [rows[0] for rows in paper.values()]
     lines = [
         "## The report's orderings in the sim",
         "",
         "Among the methods that stand for the report's six (config field `paper`); max "
-        f"acceleration is the median trial's for `{res['joint']}`.",
+        f"acceleration is the median trial's for `{res['joint']}`. Accelerations at different "
+        "publication rates are not comparable (1/h^2), as in the report (Legato at 50 Hz).",
         "",
     ]
 
     def verdict(ok: bool | None) -> str:
         return {True: "confirmed", False: "not confirmed", None: "cannot tell"}[ok]
 
+    def pool_with(m: dict) -> list[dict]:
+        return [m if x["paper"] == m["paper"] else x for x in primary]
+
     checks = []
-    for m in paper.get("naive_async", []):
-        pool = [x for x in compared if x["paper"] != "naive_async" or x is m]
-        checks.append(("naive async has the worst max acceleration", m, pool, "max_acc", True))
-    for m in paper.get("temporal_smoothing", []):
-        pool = [x for x in compared if x["paper"] != "temporal_smoothing" or x is m]
-        checks.append(("temporal smoothing has the lowest acceleration", m, pool, "max_acc", False))
+    for m in paper.get("naive_async", [])[:1]:
+        checks.append(("naive async has the worst max acceleration", m, primary, "max_acc", True))
+    for m in paper.get("temporal_smoothing", [])[:1]:
+        text = "temporal smoothing has the lowest max acceleration"
+        checks.append((text, m, primary, "max_acc", False))
     for m in paper.get("legato", []):
-        pool = [x for x in compared if x["paper"] != "legato" or x is m]
+        pool = pool_with(m)
         checks.append(
             (f"Legato ({m['label']}) has the lowest Tail Gap", m, pool, "tail_gap", False)
         )
@@ -215,20 +222,18 @@ def orderings(res: dict) -> list[str]:
     for text, m, pool, what, highest in checks:
         ok, why = _extreme(pool, m, what, highest)
         lines.append(f"- {text}: **{verdict(ok)}** ({why}).")
-    tops = paper.get("legato", []) + paper.get("vlash", [])
     if paper.get("legato") and paper.get("vlash"):
         for leg in paper["legato"]:
-            pool = [x for x in compared if x["paper"] != "legato" or x is leg]
+            pool = pool_with(leg)
             ranked = sorted(pool, key=lambda x: -(x["rate"] or 0))
             cut = ranked[1]["rate"] or 0
-            pair = [leg, *paper["vlash"]]
-            ok = all((x["rate"] or 0) >= cut for x in pair)
+            ok = all((x["rate"] or 0) >= cut for x in (leg, paper["vlash"][0]))
             rates = ", ".join(f"{x['label']} {x['successes']}/{x['n']}" for x in ranked)
             lines.append(
                 f"- Legato ({leg['label']}) and VLASH have the highest success: "
                 f"**{verdict(ok)}** (ranked: {rates})."
             )
-    elif not tops:
+    else:
         lines.append("- Legato and VLASH have the highest success: cannot tell (not in this run).")
     return lines
 
