@@ -132,8 +132,10 @@ def aloha_local(aloha_config):
 # --- tests --------------------------------------------------------------------------------
 
 
-async def test_both_framings_on_one_server(aloha_config, aloha_local):
-    async with running(aloha_config) as server:
+@pytest.mark.parametrize("library", ["websockets", "aiohttp"])
+async def test_both_framings_on_one_server(aloha_config, aloha_local, library):
+    config = aloha_config.model_copy(update={"websocket_server": library})
+    async with running(config) as server:
         url = server.ws.url
         async with (
             connect(url, max_size=None, compression=None) as bare,
@@ -245,10 +247,12 @@ def _bad_requests() -> dict[str, tuple[bytes | str, str]]:
     }
 
 
+@pytest.mark.parametrize("library", ["websockets", "aiohttp"])
 async def test_each_bad_request_gets_its_error_then_a_good_one_is_answered(
-    aloha_config, aloha_local
+    aloha_config, aloha_local, library
 ):
-    async with running(aloha_config) as server:
+    config = aloha_config.model_copy(update={"websocket_server": library})
+    async with running(config) as server:
         url = server.ws.url
         async with connect(url, max_size=None) as ws, connect(url, max_size=None) as other:
             unpackb(await ws.recv())
@@ -268,8 +272,9 @@ async def test_each_bad_request_gets_its_error_then_a_good_one_is_answered(
             np.testing.assert_allclose(reply["actions"], want)
 
 
-async def test_oversized_frame_is_refused_and_the_server_goes_on():
-    config = serve_config("serve_state.yaml", max_frame_bytes=65536)
+@pytest.mark.parametrize("library", ["websockets", "aiohttp"])
+async def test_oversized_frame_is_refused_and_the_server_goes_on(library):
+    config = serve_config("serve_state.yaml", max_frame_bytes=65536, websocket_server=library)
     async with running(config) as server:
         url = server.ws.url
         async with connect(url, max_size=None) as other:
@@ -277,11 +282,13 @@ async def test_oversized_frame_is_refused_and_the_server_goes_on():
             async with connect(url, max_size=None) as ws:
                 unpackb(await ws.recv())
                 await ws.send(packb({**state_obs(), "pad": np.zeros(100_000, np.uint8)}))
-                answer = await ws.recv()
-                assert "max_frame_bytes=65536" in answer
+                said = []
                 with pytest.raises(websockets.ConnectionClosed) as closed:
-                    await ws.recv()
-                assert closed.value.rcvd.code == 1009
+                    while True:
+                        said.append(await ws.recv())
+                assert closed.value.rcvd.code == 1009  # message too big
+                # the limit is named: in an error frame (aiohttp) or the close reason
+                assert "65536" in " ".join([*map(str, said), closed.value.rcvd.reason])
             await other.send(packb(state_obs()))
             assert unpackb(await other.recv())["actions"].shape == (50, 14)
         async with connect(url, max_size=None) as again:  # the same client, reconnected

@@ -17,6 +17,17 @@ from rtvla.serve.ws_server import WsServer
 log = structlog.get_logger("rtvla.serve")
 
 
+def _websockets_server() -> type:
+    try:
+        from rtvla.serve.wsk_server import WebsocketsServer
+    except ImportError as exc:  # pragma: no cover - websockets is a dependency
+        raise RuntimeError(
+            "websocket_server: websockets needs the `websockets` package "
+            "(pip install websockets, or set websocket_server: aiohttp)"
+        ) from exc
+    return WebsocketsServer
+
+
 class PolicyServer:
     """One model behind every transport the config names."""
 
@@ -26,7 +37,8 @@ class PolicyServer:
         self.config = config
         self.service = PolicyService(config, backend)
         self.inline = inline
-        self.ws = WsServer(
+        server_cls = WsServer if config.websocket_server == "aiohttp" else _websockets_server()
+        self.ws = server_cls(
             self.service, config.host, config.port, config.api_key, config.max_frame_bytes
         )
         self.shm = (

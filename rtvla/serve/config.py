@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator, model_validator
 
 from rtvla.config.models import PluginRef, Strict
@@ -40,6 +42,9 @@ class ServeConfig(Strict):
     api_key: str | None = Field(None, description="require `Authorization: Api-Key <key>`")
     shm: str | None = Field(None, description="also serve shm://<name> (same-host transport)")
     max_frame_bytes: int = Field(16 * 2**20, ge=1024, description="larger frames are refused")
+    websocket_server: Literal["websockets", "aiohttp"] = Field(
+        "websockets", description="library serving ws:// (websockets measured faster)"
+    )
     policy: PluginRef
     sampler: PluginRef | None = None
     robot: RobotShape = Field(default_factory=RobotShape)
