@@ -2,8 +2,9 @@
 
 Per connection the server creates two files in /dev/shm (requests, replies), mmapped by both
 sides and unlinked when the connection ends. A request is the same observation dict as on the
-websocket, except that each array is replaced by `{"__shm__": True, "offset", "dtype",
-"shape"}` pointing into the request segment; the server reads those as numpy views (no copy)
+websocket, except that each array of 4 KB or more among its values and its maps' values (the
+images) is replaced by `{"__shm__": True, "offset", "dtype", "shape"}` pointing into the
+request segment; the server reads those as numpy views (no copy)
 and answers the same way through the reply segment. Control frames are a 4-byte big-endian
 length then msgpack (`rtvla.wire.codec`), bounded by `MAX_CONTROL_BYTES`.
 """
@@ -93,35 +94,41 @@ class ArenaWriter:
         self.offset = end
         return {"__shm__": True, "offset": start, "dtype": arr.dtype.str, "shape": list(arr.shape)}
 
-    def replace(self, obj: Any) -> Any:
-        """A copy of `obj` with every numpy array of `INLINE_BYTES` or more moved into the
-        segment (small ones ride inline in the control frame: cheaper than a descriptor)."""
-        t = type(obj)
-        if t is np.ndarray:
-            return self.put(obj) if obj.nbytes >= INLINE_BYTES else obj
-        if t is dict:
-            return {k: self.replace(v) if type(v) in _CONTAINERS else v for k, v in obj.items()}
-        if t is list or t is tuple:
-            return [self.replace(v) if type(v) in _CONTAINERS else v for v in obj]
-        return obj
+    def replace(self, message: dict) -> dict:
+        """A copy of `message` with the numpy arrays of `INLINE_BYTES` or more among its
+        values, and the values of its maps (`images`), moved into the segment. Smaller or
+        deeper arrays ride inline in the control frame, as on the websocket."""
+        out = {}
+        for key, value in message.items():
+            t = type(value)
+            if t is np.ndarray and value.nbytes >= INLINE_BYTES:
+                value = self.put(value)
+            elif t is dict:
+                value = {
+                    k: self.put(v) if type(v) is np.ndarray and v.nbytes >= INLINE_BYTES else v
+                    for k, v in value.items()
+                }
+            out[key] = value
+        return out
 
 
-_CONTAINERS = frozenset({dict, list, tuple, np.ndarray})
-
-
-def resolve(obj: Any, segment: Segment) -> Any:
-    """Descriptors back into numpy views of `segment`, bounds-checked."""
-    t = type(obj)
-    if t is dict:
-        if obj.get("__shm__") is True:
-            return _view(obj, segment)
-        return {k: resolve(v, segment) if type(v) in _WALK else v for k, v in obj.items()}
-    if t is list:
-        return [resolve(v, segment) if type(v) in _WALK else v for v in obj]
-    return obj
-
-
-_WALK = frozenset({dict, list})
+def resolve(message: Any, segment: Segment) -> Any:
+    """Descriptors (values of the message and of its maps) back into numpy views of
+    `segment`, bounds-checked."""
+    if type(message) is not dict:
+        return message
+    out = {}
+    for key, value in message.items():
+        if type(value) is dict:
+            if value.get("__shm__") is True:
+                value = _view(value, segment)
+            else:
+                value = {
+                    k: _view(v, segment) if type(v) is dict and v.get("__shm__") is True else v
+                    for k, v in value.items()
+                }
+        out[key] = value
+    return out
 
 
 def _view(desc: dict, segment: Segment) -> np.ndarray:

@@ -187,17 +187,18 @@ class ShmTransport(Transport):
         self._req = self._rep = None
 
 
-def _copy_arrays(obj: Any) -> Any:
-    t = type(obj)
-    if t is np.ndarray:
-        return obj.copy()  # a view of the reply segment is overwritten by the next reply
-    if t is dict:
-        return {
-            k: _copy_arrays(v) if type(v) in (dict, list, np.ndarray) else v for k, v in obj.items()
-        }
-    if t is list:
-        return [_copy_arrays(v) for v in obj]
-    return obj
+def _copy_arrays(reply: Any) -> Any:
+    """Copies of the views into the reply segment (overwritten by the next reply)."""
+    if type(reply) is not dict:
+        return reply
+    out = {}
+    for key, value in reply.items():
+        if type(value) is np.ndarray:
+            value = value.copy()
+        elif type(value) is dict:
+            value = {k: v.copy() if type(v) is np.ndarray else v for k, v in value.items()}
+        out[key] = value
+    return out
 
 
 def make_transport(
