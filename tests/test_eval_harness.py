@@ -147,3 +147,18 @@ def test_ray_backend_gives_the_local_results(tmp_path):
         ray.shutdown()
     assert info["backend"] == "ray" and info["ran"] == 4
     assert stable(remote) == stable(local)
+
+
+def test_a_trial_stopped_by_a_signal_leaves_no_record(tmp_path, monkeypatch):
+    """Ctrl-C reaches the workers too; their half-run episode must not count as a failure."""
+    from rtvla.evaluation.harness import plan
+    from rtvla.evaluation.trial import TrialInterrupted, run_trial
+    from rtvla.runtime.agent import Agent, RunResult
+
+    cfg = EvalConfig.model_validate(yaml.safe_load(tiny_config(tmp_path).read_text()))
+    spec = plan(cfg, tmp_path / "out")[0]
+    monkeypatch.setattr(
+        Agent, "run", lambda self: RunResult(self.run_dir, {}, "signal:SIGINT", None)
+    )
+    with pytest.raises(TrialInterrupted, match="signal:SIGINT"):
+        run_trial(spec)

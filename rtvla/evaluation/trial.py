@@ -35,6 +35,10 @@ class TrialSpec:
         return (self.method, self.condition, self.trial)
 
 
+class TrialInterrupted(RuntimeError):
+    """The trial's run was stopped by a signal before its episode ended."""
+
+
 TIMING_KEYS = ("T_pre", "T_up", "T_model", "T_down", "T_queue", "T_roundtrip")
 
 
@@ -100,6 +104,11 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
         result = Agent(cfg, run_dir=run_dir).run()
         wall = time.perf_counter() - start
         structlog.reset_defaults()
+        if result.stop_reason.startswith("signal"):
+            # stopped by Ctrl-C or SIGTERM mid-episode: not a finished trial, keep no record
+            raise TrialInterrupted(
+                f"trial {spec.method}/{spec.condition}/{spec.trial}: {result.stop_reason}"
+            )
         if result.error:
             raise RuntimeError(
                 f"trial {spec.method}/{spec.condition}/{spec.trial}: run stopped by an error: "
