@@ -157,6 +157,9 @@ class StatusConfig(Strict):
     enabled: bool = True
     host: str = "127.0.0.1"
     port: int = Field(8765, ge=0, le=65535)
+    token: str | None = Field(
+        None, description="bearer token that allows POST /stop (None: no HTTP control)"
+    )
 
 
 class LogConfig(Strict):

@@ -206,8 +206,9 @@ class Agent:
             if self.config.status.enabled:
                 from rtvla.status.server import StatusServer
 
+                sc = self.config.status
                 status = StatusServer(
-                    self.status_document, self.config.status.host, self.config.status.port
+                    self.status_document, sc.host, sc.port, self.request_stop, sc.token
                 )
                 self.status_url = await status.start()
                 self.trace.event("status_server", url=self.status_url)
