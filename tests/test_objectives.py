@@ -212,3 +212,21 @@ def test_two_stage_objective_trains_the_real_network():
         losses.append(float(loss.detach()))
     assert all(torch.isfinite(torch.tensor(losses)))
     assert sum(losses[-5:]) / 5 < sum(losses[:5]) / 5
+
+
+@pytest.mark.parametrize("method", ["training_time_rtc", "legato", "vlash"])
+def test_method_train_configs_validate_and_build_their_objective(method):
+    """configs/train_<method>.yaml: a valid training config whose objective plugin builds,
+    fine-tuning the shipped default checkpoint with its model config."""
+    import yaml
+
+    from rtvla.training.config import TrainConfig
+    from rtvla.training.trainer import build_objective
+
+    with open(f"configs/train_{method}.yaml") as f:
+        config = TrainConfig.model_validate(yaml.safe_load(f))
+    assert config.objective.name == method
+    assert config.init_from == "checkpoints/default/transfer_cube_state.pt"
+    assert config.steps == 1000 and config.batch_size == 16 and config.seed == 0
+    objective = build_objective(config)
+    assert type(objective) is load_plugin("objectives", method)
