@@ -30,6 +30,10 @@ class LatencyModelConfig(Strict):
     std_ms: float = Field(0.0, ge=0)
     min_ms: float = Field(0.0, ge=0)
     factor: float = Field(1.0, gt=0)
+    spike_probability: float = Field(
+        0.0, ge=0, le=1, description="chance that a call takes spike_ms instead (a stall)"
+    )
+    spike_ms: float = Field(1000.0, ge=0)
 
 
 class ClockConfig(Strict):

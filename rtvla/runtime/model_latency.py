@@ -20,6 +20,8 @@ class ModelLatency:
 
     def seconds(self, measured_s: float) -> float:
         c = self.config
+        if c.spike_probability > 0 and self.rng.random() < c.spike_probability:
+            return c.spike_ms / 1000.0
         if c.kind == "fixed":
             return c.ms / 1000.0
         if c.kind == "normal":
