@@ -207,3 +207,35 @@ def test_nan_replies_never_reach_the_robot_and_the_episode_stops_after_n(tmp_pat
     assert t["actions"] == []  # nothing valid ever came: nothing was sent
     stopped = [e for e in t["events"] if e["event"] == "episode_stopped"]
     assert stopped[0]["reason"] == "inference_failed" and "non-finite" in stopped[0]["detail"]
+
+
+def test_stale_camera_frames_are_not_sent_to_the_policy(tmp_path, monkeypatch):
+    """Frames that stop updating (their stamp stays behind): with max_input_age_s the loop
+    waits for a fresh one and, when none comes, stops the episode naming the stale camera."""
+    from dataclasses import replace
+
+    from rtvla.policies.scripted import ScriptedPolicy
+    from rtvla.robots.kinematic import KinematicRobot
+
+    monkeypatch.setattr(
+        ScriptedPolicy, "required_inputs", property(lambda self: frozenset({"image:top"}))
+    )
+    original = KinematicRobot.observe
+
+    async def observe(self):
+        obs = await original(self)
+        now = self.ctx.clock.now()
+        frame_stamp = min(now, 1.0)  # the camera froze at t = 1 s
+        return replace(
+            obs,
+            images={"top": np.zeros((4, 4, 3), np.uint8)},
+            sensor_stamps={**obs.sensor_stamps, "top": frame_stamp},
+        )
+
+    monkeypatch.setattr(KinematicRobot, "observe", observe)
+    run_agent(tmp_path, duration_s=10.0, inference={"max_input_age_s": 0.2, "input_wait_s": 1.0})
+    t = trace(tmp_path)
+    assert all(r["obs_stamp"] <= 1.2 + 0.1 for r in t["requests"])
+    stopped = [e for e in t["events"] if e["event"] == "episode_stopped"]
+    assert stopped[0]["reason"] == "missing_inputs"
+    assert "image:top (stale)" in stopped[0]["detail"]

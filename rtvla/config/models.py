@@ -71,6 +71,12 @@ class InferenceConfig(Strict):
     input_wait_s: float = Field(
         2.0, gt=0, description="how long to wait for an observation with every required input"
     )
+    max_input_age_s: float | None = Field(
+        None,
+        gt=0,
+        description="a required sensor whose reported stamp is older than this counts as "
+        "missing (stale camera frames); None: any age",
+    )
 
 
 class WatchdogConfig(Strict):

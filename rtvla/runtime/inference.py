@@ -56,21 +56,32 @@ def validate_actions(actions: object, horizon: int, action_dim: int) -> np.ndarr
     return arr
 
 
-def missing_inputs(obs: Observation, required: frozenset[str]) -> list[str]:
-    """The required inputs ("state", "image:<cam>", "extra:<key>") the observation lacks."""
+def missing_inputs(
+    obs: Observation,
+    required: frozenset[str],
+    now: float | None = None,
+    max_age_s: float | None = None,
+) -> list[str]:
+    """The required inputs ("state", "image:<cam>", "extra:<key>") the observation lacks, or
+    has only older than `max_age_s` by its sensor's reported stamp (named "... (stale)")."""
     missing = []
     for name in sorted(required):
         kind, _, key = name.partition(":")
         if kind == "state":
-            ok = obs.state is not None and np.asarray(obs.state).size > 0
+            ok, sensor = obs.state is not None and np.asarray(obs.state).size > 0, "state"
         elif kind == "image":
-            ok = key in obs.images
+            ok, sensor = key in obs.images, key
         elif kind == "extra":
-            ok = key in obs.extras
-        else:
-            ok = True  # an input kind the core does not know is the backend's to check
+            ok, sensor = key in obs.extras, None
+        else:  # an input kind the core does not know is the backend's to check
+            ok, sensor = True, None
         if not ok:
             missing.append(name)
+            continue
+        stamp = obs.sensor_stamps.get(sensor) if sensor else None
+        known = max_age_s is not None and now is not None and stamp is not None
+        if known and now - stamp > max_age_s:
+            missing.append(f"{name} (stale)")
     return missing
 
 
@@ -163,12 +174,20 @@ class InferenceLoop:
                 )
             except TimeoutError:
                 last = self.collector.latest
-                lacking = missing_inputs(last, self.required_inputs) if last else ["observation"]
+                lacking = (
+                    missing_inputs(
+                        last, self.required_inputs, self.clock.now(), self.config.max_input_age_s
+                    )
+                    if last
+                    else ["observation"]
+                )
                 raise EpisodeStop(
                     "missing_inputs",
                     f"no observation with {lacking} within {self.config.input_wait_s} s",
                 ) from None
-            lacking = missing_inputs(obs, self.required_inputs)
+            lacking = missing_inputs(
+                obs, self.required_inputs, self.clock.now(), self.config.max_input_age_s
+            )
             if not lacking:
                 return obs
             self.stats.count("observations_incomplete")
