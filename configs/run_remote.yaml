@@ -34,5 +34,8 @@ strategy:
 sampler:
   name: euler
   params: {steps: 10}
+inference:  # ride out a server restart: fail fast, retry every 0.1 s for up to 15 s
+  max_consecutive_failures: 150
+  error_backoff_s: 0.1
 status:
   enabled: false

@@ -330,5 +330,6 @@ def test_killed_server_agent_holds_reconnects_and_the_trace_is_complete(tmp_path
     actions = read(tmp_path / "actions.jsonl")
     held = [a for a in actions if first_error < a["due"] < after[0]["received"]]
     assert held and all(a["hold"] for a in held[5:]), "the agent held during the outage"
+    assert not [e for e in events if "inference_failed" in json.dumps(e)]  # rode it out
     assert [e["event"] for e in events][-1] == "stop"
     assert (tmp_path / "summary.json").is_file()
