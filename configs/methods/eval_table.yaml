@@ -43,7 +43,7 @@ methods:
     model_latency: {kind: normal, ms: 107.1, std_ms: 10.8}
   - label: training_time_rtc
     paper: training_time_rtc
-    strategy: {name: training_time_rtc}
+    strategy: {name: training_time_rtc, params: {max_delay: 9}}
     sampler: {name: euler, params: {steps: 10}}
     checkpoint: checkpoints/methods/training_time_rtc.pt
     rates: {inference_hz: 1}

@@ -40,6 +40,7 @@ policy:
   params: {checkpoint: checkpoints/methods/training_time_rtc.pt, torch_threads: 1}
 strategy:
   name: training_time_rtc
+  params: {max_delay: 9}   # the checkpoint was trained with d in 0..9
 sampler:
   name: euler
   params: {steps: 10}
