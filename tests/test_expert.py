@@ -52,8 +52,8 @@ def test_a_dropped_cube_fails():
 
         def __call__(self, t, obs):
             action = super().__call__(t, obs).copy()
-            if t > 4.3:
-                action[13] = 1.0
+            if t > 4.0:  # lifted, well before the handover (at 4.3 s the cube can stay on
+                action[13] = 1.0  # the open fingers until the left gripper takes it)
             return action
 
     (ep,) = episodes("transfer_cube", ["medium_red"], [11], Dropper, time_limit_s=9)

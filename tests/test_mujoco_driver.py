@@ -181,7 +181,9 @@ def test_cameras_render_the_scene_and_state_only_has_none():
     assert not np.array_equal(last.images["top"], last.images["left_wrist"])
     # Every observation has images (frames from before the episode cover the start).
     assert all(len(o.images) == 3 for o in obs)
-    assert last.sensor_stamps["top.received"] <= last.stamp
+    assert last.sensor_stamps["top.received"] <= last.sensor_stamps["state"]  # received by now
+    cams = ("top", "left_wrist", "right_wrist")
+    assert last.stamp == min(last.sensor_stamps[c] for c in cams)  # oldest_sensor
     state_only, _ = run_virtual(seconds=0.2)
     assert state_only[-1].images == {}
 

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import copy
+import itertools
 
-import mujoco
 import numpy as np
 
 from rtvla.clock import VirtualClock
@@ -22,6 +22,8 @@ def robot_of(clock, seed=0, **params) -> MujocoAlohaRobot:
 def test_stage_reward_reads_contacts_of_a_fresh_forward_pass():
     """gym-aloha scores the state after the step with its own contacts: every 50 Hz reward
     must equal the reward of that state's contacts computed afresh."""
+    import mujoco  # here, after rtvla's MuJoCo robot chose its GL backend (MUJOCO_GL=egl)
+
     clock = VirtualClock()
     robot = robot_of(clock, conditions=["medium_red"], latency=LatencyChain.all_off())
     expert = ExpertController(robot, jitter=False)
@@ -121,3 +123,90 @@ def test_the_command_delay_does_not_depend_on_the_publish_rate():
     assert max(links) - min(links) < 0.3, means  # was 15.3 / 16.7 / 18.7 ms
     assert all(abs(m[0] - 15.3) < 1.5 and abs(m[1] - 5.4) < 1.5 for m in means.values()), means
     assert all(abs(m[2] - m[0]) < 0.3 for m in means.values()), means
+
+
+def test_real_clock_condition_change_neither_blocks_the_loop_nor_loses_episode_time():
+    """A reset to another condition used to restart the render subprocess on the event loop
+    after t0 was set: episodes began 0.6-0.7 s late with stale first inputs."""
+    import asyncio
+    import time
+
+    from rtvla.clock import RealClock
+
+    clock = RealClock(use_uvloop=False)
+    robot = robot_of(
+        clock,
+        cameras=["top"],
+        width=64,
+        height=48,
+        conditions=["small_purple", "large_pink"],
+        latency=LatencyChain.all_off(),
+    )
+
+    async def main():
+        await robot.start()
+        await robot.reset(0, 0)
+        await asyncio.sleep(0.3)
+        gaps, done = [], False
+
+        async def ticker():
+            last = time.monotonic()
+            while not done:
+                await asyncio.sleep(0.005)
+                now = time.monotonic()
+                gaps.append(now - last)
+                last = now
+
+        task = asyncio.ensure_future(ticker())
+        await asyncio.sleep(0.05)
+        await robot.reset(1, 1)
+        first = await robot.observe()
+        episode_time = clock.now() - robot.core.t0
+        await asyncio.sleep(0.05)
+        done = True
+        await task
+        await robot.stop()
+        return gaps, first, episode_time
+
+    gaps, first, episode_time = asyncio.run(main())
+    assert robot.condition == "large_pink"
+    assert max(gaps) < 0.3, f"the loop stalled {max(gaps):.3f} s during the reset"
+    assert episode_time < 0.35, episode_time  # t0 set when ready (was 0.6-0.7 s late)
+    assert first.stamp - first.true_times["state"] < 0.05
+    assert "top" in first.images
+
+
+def test_real_clock_images_are_received_when_they_were_available():
+    """A frame rendered after its due receipt time is received when it was rendered: no
+    observation before that time could have had it."""
+    import asyncio
+
+    from rtvla.clock import RealClock
+
+    clock = RealClock(use_uvloop=False)
+    robot = robot_of(clock, cameras=["top"], width=320, height=240, fps=60.0)
+
+    async def main():
+        await robot.start()
+        await robot.reset(0, 0)
+        obs = []
+        for _ in range(300):
+            await asyncio.sleep(0.003)
+            obs.append((clock.now(), await robot.observe()))
+        await robot.stop()
+        return obs
+
+    obs = [(t, o) for t, o in asyncio.run(main()) if "top" in o.images]
+    late = robot.describe()["render_late"]
+    assert late > 0  # rendering fell behind the frame times: the case this is about
+    inconsistent = 0
+    for (t_prev, prev), (t, o) in itertools.pairwise(obs):
+        new_frame = o.true_times.get("top") != prev.true_times.get("top")
+        if new_frame and o.sensor_stamps["top.received"] <= t_prev:
+            inconsistent += 1  # "received" before an observation that did not get it
+        assert o.sensor_stamps["top.received"] <= t + 1e-9
+    assert inconsistent == 0, f"{inconsistent} frames dated before they were available"
+    counters = {}
+    robot.ctx.count = lambda name, n=1: counters.__setitem__(name, counters.get(name, 0) + n)
+    robot._report()
+    assert counters["robot_render_late"] == late and "robot_physics_lag_max_us" in counters

@@ -12,11 +12,12 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rtvla.core.types import Observation
 from rtvla.interfaces.robot import Robot, RobotContext, RobotSpec
-from rtvla.robots.delays import DelaySpec, fixed, off
+from rtvla.robots.delays import DelayProcess, DelaySpec, fixed, off
+from rtvla.robots.stamps import STAMP_HELP, load_offsets, observation_stamp
 
 
 class KinematicParams(BaseModel):
@@ -29,11 +30,21 @@ class KinematicParams(BaseModel):
     initial: list[float] | None = None
     limit: float = Field(math.pi, gt=0, description="commands are clamped to +-limit")
     history_s: float = Field(2.0, gt=0)
-    stamp: Literal["true", "received"] = Field(
-        "true",
-        description="stamp states with their true acquisition time, or (like a naive driver) "
-        "with the time the host received them",
+    stamp: Literal["received", "state", "oldest_sensor", "corrected", "true"] = Field(
+        "state",
+        description=STAMP_HELP + ". The state sensor stamps its true acquisition time "
+        "(sensor_stamps['state']; 'state.received' is the host receipt), so state, "
+        "oldest_sensor and 'true' (the old name of state) agree",
     )
+    calibration: str | None = Field(
+        None, description='stamp "corrected": JSON file {"offsets_ms": {"state": ..}}'
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> KinematicParams:
+        if self.stamp == "corrected" and not self.calibration:
+            raise ValueError("stamp 'corrected' needs calibration: a JSON file of offsets_ms")
+        return self
 
 
 class KinematicRobot(Robot):
@@ -46,6 +57,10 @@ class KinematicRobot(Robot):
             state_dim=params.dof,
             joint_names=tuple(f"joint_{i}" for i in range(params.dof)),
             position_limits=((-params.limit, params.limit),) * params.dof,
+            stamp_rule="state" if params.stamp == "true" else params.stamp,
+        )
+        self._offsets = (
+            load_offsets(params.calibration, ["state"]) if params.stamp == "corrected" else None
         )
         self.rng = np.random.default_rng([ctx.seed, 0x6B696E])
         self._reset_state(ctx.clock.now())
@@ -66,6 +81,11 @@ class KinematicRobot(Robot):
         self._u: list[np.ndarray] = [q0.copy()]
         self._pending: list[tuple[float, np.ndarray]] = []
         self._last_effective = t
+        # feedback and command link as delay processes: in order, rate-independent
+        rng_fb, rng_cmd = self.rng.spawn(2)
+        self._feedback = DelayProcess(self.params.feedback_delay, rng_fb, t)
+        self._command_delay = DelayProcess(self.params.command_delay, rng_cmd, t)
+        self._last_t_true = -math.inf
         self.commands = 0
         self.clamped = 0
 
@@ -97,13 +117,15 @@ class KinematicRobot(Robot):
 
     async def observe(self) -> Observation:
         now = self.ctx.clock.now()
-        t_true = now - self.params.feedback_delay.sample(self.rng)
+        t_true = max(now - self._feedback.at(now), self._last_t_true)
+        self._last_t_true = t_true
         state = self.state_at(t_true)
-        reported = t_true if self.params.stamp == "true" else now
+        stamps = {"state": t_true, "state.received": now}
+        rule = "state" if self.params.stamp == "true" else self.params.stamp
         return Observation(
-            stamp=reported,
+            stamp=observation_stamp(rule, now, stamps, self._offsets),
             state=state,
-            sensor_stamps={"state": reported},
+            sensor_stamps=stamps,
             true_times={"state": t_true},
         )
 
@@ -117,12 +139,16 @@ class KinematicRobot(Robot):
             self.clamped += n_clamped
             if self.ctx.count is not None:
                 self.ctx.count("command_clamps", n_clamped)
-        effective = max(
-            self._last_effective, publish_time + self.params.command_delay.sample(self.rng)
-        )
+        effective = max(self._last_effective, publish_time + self._command_delay.at(publish_time))
         self._last_effective = effective
         self._pending.append((effective, limited))
         self.commands += 1
+
+    def safe_hold_command(self) -> np.ndarray:
+        """The current setpoint: the last command (clamped), else the initial position."""
+        if self._pending:
+            return self._pending[-1][1].copy()
+        return self._u[-1].copy()
 
     async def stop(self) -> None:
         """Hold: the last commands stay in force; nothing else to release."""

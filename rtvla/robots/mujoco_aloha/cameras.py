@@ -212,7 +212,19 @@ class CameraRig:
 
     # --- real time: a render thread ------------------------------------------------------
 
-    def start_thread(self, worker: str = "process") -> None:
+    def wait_first_frames(self, timeout: float = 5.0) -> bool:
+        """Block until each camera's newest frame (the last pre-episode one, after a reset)
+        has been rendered by the render thread; False on timeout."""
+        with self._frames_lock:
+            newest = [self.frames[n][-1] for n in self.names if self.frames[n]]
+        return all(f.ready.wait(timeout) for f in newest)
+
+    @property
+    def running(self) -> bool:
+        """The render thread is up (or there is nothing to render)."""
+        return not self.enabled or self._thread is not None
+
+    def start_thread(self, worker: str = "process", now=None) -> None:
         """Render acquired frames in the background (real clock).
 
         A thread always renders the newest unrendered frame of each camera and skips older
@@ -255,7 +267,10 @@ class CameraRig:
                                 old.ready.set()  # skipped: it will never have an image
                                 self.frames_skipped += 1
                         newest = todo[-1]
-                        newest.image = renderer.render(newest.qpos, name)
+                        image = renderer.render(newest.qpos, name)
+                        if now is not None:  # the host has it from now, if later than due
+                            newest.received = max(newest.received, now())
+                        newest.image = image  # after `received`: a reader sees both or none
                         newest.ready.set()
             except BaseException as exc:  # surfaced by the next observation
                 self.error = exc

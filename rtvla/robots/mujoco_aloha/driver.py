@@ -8,16 +8,20 @@ render subprocess draws camera frames (`render_worker`), so neither runs on the 
 What an observation carries (the times a real driver would report):
 - `state`: 14-D joints (per arm 6 angles + gripper 0 closed .. 1 open) as the host sees them
   now, i.e. the sim state `proprio` seconds ago. Its reported time, `sensor_stamps["state"]`,
-  is the host receipt time (a driver cannot know the feedback delay); `stamp` is that time.
+  is the host receipt time (a driver cannot know the feedback delay). `stamp` follows the
+  `stamp` rule (`rtvla.robots.stamps`; default oldest_sensor: the oldest reported stamp).
 - `images[cam]`: the newest frame received by now; `sensor_stamps[cam]` is the camera's
   timestamp (acquisition + offset), `sensor_stamps[cam + ".received"]` the host receipt time.
 - `true_times`: the true acquisition time of the state and of each image (analysis only).
 - `extras` (only with `privileged: true`): object poses at the state's true time, the initial
   object poses, the episode time of `stamp`, the episode seed and condition index.
+- `safe_hold_command()`: the position setpoint in force (last command, else the start pose).
 """
 
 from __future__ import annotations
 
+import asyncio
+import collections
 import contextlib
 import dataclasses
 import threading
@@ -33,9 +37,10 @@ from rtvla.robots.mujoco_aloha.cameras import CameraRig
 from rtvla.robots.mujoco_aloha.latency import LatencyChain
 from rtvla.robots.mujoco_aloha.realtime import RealtimePhysics
 from rtvla.robots.mujoco_aloha.render_worker import SceneKey
-from rtvla.robots.mujoco_aloha.scene import JOINT_NAMES
+from rtvla.robots.mujoco_aloha.scene import JOINT_NAMES, START_ACTION
 from rtvla.robots.mujoco_aloha.sim import SimCore
 from rtvla.robots.mujoco_aloha.tasks import TASKS, get_task
+from rtvla.robots.stamps import STAMP_HELP, StampRule, load_offsets, observation_stamp
 
 DEFAULT_CAMERAS = ["top", "left_wrist", "right_wrist"]
 
@@ -65,6 +70,14 @@ class MujocoAlohaParams(BaseModel):
     render_processes: int = Field(
         0, ge=0, le=64, description="virtual clock: render ahead in N subprocesses (0: inline)"
     )
+    stamp: StampRule = Field(
+        "oldest_sensor",
+        description=STAMP_HELP + ". Default oldest_sensor: the state's stamp is its receipt "
+        "time, so 'received' and 'state' would date camera inputs tens of ms too fresh",
+    )
+    calibration: str | None = Field(
+        None, description='stamp "corrected": JSON file {"offsets_ms": {"state": .., cam: ..}}'
+    )
 
     @model_validator(mode="after")
     def _check(self) -> MujocoAlohaParams:
@@ -75,6 +88,8 @@ class MujocoAlohaParams(BaseModel):
             raise ValueError("conditions: give at least one, or leave it out for all")
         if len(set(self.cameras)) != len(self.cameras):
             raise ValueError(f"cameras: duplicate names in {self.cameras}")
+        if self.stamp == "corrected" and not self.calibration:
+            raise ValueError("stamp 'corrected' needs calibration: a JSON file of offsets_ms")
         return self
 
 
@@ -91,11 +106,19 @@ class MujocoAlohaRobot(Robot):
             cameras=tuple(params.cameras),
             joint_names=JOINT_NAMES,
             has_tasks=True,
+            stamp_rule=params.stamp,
+        )
+        self._offsets = (
+            load_offsets(params.calibration, ["state", *params.cameras])
+            if params.stamp == "corrected" and params.calibration
+            else None
         )
         self._models: dict[str, tuple[SimCore, CameraRig]] = {}
         self._lock = threading.Lock()
         self._physics: RealtimePhysics | None = None
         self._lag_stats: dict | None = None  # of the last physics thread, kept after stop
+        self._run_lag: collections.deque[float] = collections.deque(maxlen=1_000_000)
+        self._reported: dict[str, int] = {}
         self._threaded = params.physics == "thread" or (
             params.physics == "auto" and ctx.clock.kind == "real"
         )
@@ -122,7 +145,8 @@ class MujocoAlohaRobot(Robot):
 
     # --- models --------------------------------------------------------------------------
 
-    def _select(self, condition: str) -> None:
+    def _model_for(self, condition: str) -> tuple[SimCore, CameraRig]:
+        """The condition's sim core and cameras, built on first use (not made current)."""
         if condition not in self._models:
             model = self.task.build_model(condition, self.params.offscreen_samples)
             core = SimCore(model, self.task, self.params.history_s)
@@ -144,10 +168,20 @@ class MujocoAlohaRobot(Robot):
                 step, t, core.data.qpos
             )
             self._models[condition] = (core, cams)
+        return self._models[condition]
+
+    def _select(self, condition: str) -> None:
+        self.core, self.cams = self._model_for(condition)
         self.condition = condition
         self.condition_index = list(self.task.conditions).index(condition)
-        self.core, self.cams = self._models[condition]
         self.prompt = self.task.conditions[condition].prompt
+
+    def _prepare(self, conditions: list[str]) -> None:
+        """Build these conditions' scenes and start their renderers (real clock). Blocking
+        (model compilation, a render subprocess's start-up): run off the event loop."""
+        for condition in conditions:
+            _, cams = self._model_for(condition)
+            cams.start_thread(self.params.render_worker, self.ctx.clock.now)
 
     def _reset_now(self, seed: int) -> None:
         now = self.ctx.clock.now()
@@ -164,6 +198,7 @@ class MujocoAlohaRobot(Robot):
         self.cams.reset(now, self.core.data.qpos, np.random.default_rng(s_cam))
         self.cams.on_step(0, now, self.core.data.qpos)
         self._last_effective = -np.inf
+        self._setpoint = START_ACTION.copy()  # what reset put in the actuators
         self._last_apply_step = -1
         self._last_t_state = -np.inf
         self.seed = seed
@@ -172,18 +207,39 @@ class MujocoAlohaRobot(Robot):
 
     async def start(self) -> None:
         if self._threaded:
-            self._start_threads()
+            # every condition's scene and renderer now, off the loop: a later reset to
+            # another condition then only swaps models (it never waits for a renderer)
+            await asyncio.to_thread(self._prepare, self.condition_names)
+            self._start_physics()
 
-    def _start_threads(self) -> None:
-        self.cams.start_thread(self.params.render_worker)  # no-op if already running
+    def _start_physics(self) -> None:
         self._physics = RealtimePhysics(self.core, self._lock, self.ctx.clock.now)
         self._physics.start()
 
     def _stop_physics(self) -> None:
         if self._physics is not None:
             self._physics.stop()
+            self._run_lag.extend(self._physics.lag)
             self._lag_stats = self._physics.lag_stats()
             self._physics = None
+
+    def _report(self) -> None:
+        """Physics lag (over the run's episodes), late renders and skipped frames into the
+        run summary's counters (set to their values: the counters are additive)."""
+        if self.ctx.count is None:
+            return
+        values = {
+            "robot_render_late": sum(c.render_late for _, c in self._models.values()),
+            "robot_frames_skipped": sum(c.frames_skipped for _, c in self._models.values()),
+        }
+        if self._run_lag:
+            lag_us = np.asarray(self._run_lag) * 1e6
+            values["robot_physics_lag_p50_us"] = int(np.percentile(lag_us, 50))
+            values["robot_physics_lag_p99_us"] = int(np.percentile(lag_us, 99))
+            values["robot_physics_lag_max_us"] = int(lag_us.max())
+        for name, value in values.items():
+            self.ctx.count(name, value - self._reported.get(name, 0))
+            self._reported[name] = value
 
     def _stop_threads(self) -> None:
         self._stop_physics()
@@ -191,25 +247,36 @@ class MujocoAlohaRobot(Robot):
             cams.close()
 
     async def reset(self, episode: int, seed: int) -> str:
+        """Start an episode. Under the real clock another condition's scene is made ready
+        off the event loop first (normally already by `start`), and the episode's t0 is
+        set only then, so no episode time is lost to preparation."""
         condition = self.condition_names[episode % len(self.condition_names)]
         self.episode = episode
-        # Another condition is another model: the physics thread moves to it; each model's
-        # renderer stays up (starting a render subprocess takes a second).
         restart = self._physics is not None and condition != self.condition
         if restart:
-            self._stop_physics()
+            ready = condition in self._models and self._models[condition][1].running
+            if not ready:
+                await asyncio.to_thread(self._prepare, [condition])
+            self._stop_physics()  # the physics thread moves to the other model
         with self._lock:
             self._select(condition)
-            self._reset_now(seed)
+            self._reset_now(seed)  # t0: now, with the scene and its renderer ready
         if restart:
-            self._start_threads()
+            self._start_physics()
+        if self._physics is not None and self.cams.enabled and self.cams.running:
+            # the episode's first observation has images (the render thread draws the
+            # pre-episode frames in a few ms; waited for off the loop)
+            await asyncio.to_thread(self.cams.wait_first_frames)
         if self._physics is not None:
-            self._physics.clear_lag()  # the figure is about episodes, not start-up
+            if episode > 0:  # the last episode's lag counts; start-up's does not
+                self._run_lag.extend(self._physics.lag)
+            self._physics.clear_lag()
         return self.prompt
 
     async def stop(self) -> None:
         """Hold: the last commands stay in force; stop the threads and free the renderers."""
         self._stop_threads()
+        self._report()
 
     # --- observing -----------------------------------------------------------------------
 
@@ -240,17 +307,18 @@ class MujocoAlohaRobot(Robot):
                 stamps[name] = frame.stamp
                 stamps[f"{name}.received"] = frame.received
                 true_times[name] = frame.t_acq
+            stamp = observation_stamp(self.params.stamp, now, stamps, self._offsets)
             extras = {}
             if self.params.privileged:
                 extras = {
                     "object_poses": self._poses_of(core.qpos_at_step(core.step_of(t_state))),
                     "object_init": core.object_init.copy(),
-                    "episode_time": np.array([now - core.t0]),
+                    "episode_time": np.array([stamp - core.t0]),
                     "episode_seed": np.array([self.seed]),
                     "condition_index": np.array([self.condition_index]),
                 }
         return Observation(
-            stamp=now,
+            stamp=stamp,
             state=state,
             images=images,
             prompt=self.prompt,
@@ -282,6 +350,7 @@ class MujocoAlohaRobot(Robot):
             self.clamped += n_clamped
             if self.ctx.count is not None:
                 self.ctx.count("command_clamps", n_clamped)
+        self._setpoint = limited
         effective = max(self._last_effective, publish_time + self.command_delay.at(publish_time))
         self._last_effective = effective
         lock = self._lock if self._physics is not None else contextlib.nullcontext()
@@ -297,6 +366,11 @@ class MujocoAlohaRobot(Robot):
             self._last_apply_step = n
             core.queue(effective, limited, apply_at=core.boundary(n))
         self.commands += 1
+
+    def safe_hold_command(self) -> np.ndarray:
+        """The position setpoint the arms hold: the last command (clamped), or the start
+        pose the reset put in the actuators before any command this episode."""
+        return self._setpoint.copy()
 
     # --- episodes ------------------------------------------------------------------------
 
