@@ -15,10 +15,15 @@ class LatencyChain(BaseModel):
     publication of a command until the sim's actuators take it as their setpoint.
 
     `command` is a pure transport delay. gym-aloha's position servos then track the setpoint
-    with their own dynamics, measured here for a 1 Hz sinusoid (net of the 50 Hz hold):
-    waist ~60 ms, shoulder ~35 ms, elbow ~20 ms, wrist angle ~30 ms, wrist rotate ~0 ms of
-    phase lag. The report's 15.3 ms was measured on the real arm, servo included, so the
-    simulated arm responds later than the real one by about that servo lag.
+    with their own dynamics: phase lag at 1 Hz, 0.1 rad, commands every physics step
+    (`python benchmarks/servo_lag.py`): waist 114 ms, shoulder 69, elbow 33.5, forearm roll
+    23, wrist angle 40, wrist rotate 8.5 (waist and shoulder: 126 / 87 ms at 0.05 rad, 40 / 24
+    at 0.3 rad: friction loss); commands at 50 Hz add 9 ms (the hold). The report's 15.3 ms
+    was measured on the real arm, servo included, so the simulated arm responds later than
+    the real one by about that servo lag.
+
+    Each delay is a process in time (`rtvla.robots.delays.DelayProcess`): its distribution is
+    the spec's at any sampling rate and a stream never overtakes itself.
     """
 
     model_config = ConfigDict(extra="forbid")
