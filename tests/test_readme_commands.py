@@ -9,6 +9,7 @@ side by side); long training and benchmarks are listed with the reason they are 
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import shutil
@@ -184,4 +185,9 @@ def test_slow_readme_command_runs_on_a_fresh_clone(in_fresh, cmd, capsys):
     out = capsys.readouterr()
     assert code == 0, out.err[-2000:]
     if cmd.startswith("rtvla run"):
-        assert ("errors 0" in out.out and "success 1/1" in out.out) or "success 3/3" in out.out
+        assert "errors 0" in out.out and ("success 1/1" in out.out or "success 3/3" in out.out)
+        if "--clock real" in cmd:  # the robot's real-time figures reach the run summary
+            run_dir = re.search(r"trace: (\S+)", out.out).group(1)
+            counters = json.loads((Path(run_dir) / "summary.json").read_text())["counters"]
+            for key in ("robot_physics_lag_p99_us", "robot_render_late", "robot_frames_skipped"):
+                assert key in counters, counters
