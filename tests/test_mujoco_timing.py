@@ -117,7 +117,7 @@ def test_the_command_delay_does_not_depend_on_the_publish_rate():
         robot = robot_of(clock, 2, latency=LatencyChain())
         clock.run(lambda robot=robot, clock=clock, hz=hz: publish(robot, clock, hz, 6.0))
         link, taken = command_delays_ms(robot, hz, 6.0)
-        assert (np.diff(link / 1000 + np.arange(len(link)) / hz) >= 0).all()  # in order
+        assert (np.diff(link / 1000 + np.arange(len(link)) / hz) >= -1e-12).all()  # in order
         means[hz] = (link.mean(), link.std(), taken.mean())
     links = [m[0] for m in means.values()]
     assert max(links) - min(links) < 0.3, means  # was 15.3 / 16.7 / 18.7 ms
