@@ -5,7 +5,7 @@ and an instant policy (zeros, no compute), per call:
 
 - in-process: the runtime's ThreadRunner calling the backend (what a local policy costs);
 - shm: rtvla's remote backend -> shm:// -> rtvla's server;
-- websocket: rtvla's remote backend -> ws:// -> rtvla's server (aiohttp, uvloop);
+- websocket: rtvla's remote backend (aiohttp) -> ws:// -> rtvla's server (websockets, uvloop);
 - baseline: built from the protocol description alone, what openpi does: a plain
   `websockets` server (asyncio) that unpacks the msgpack-numpy frame, calls the instant
   policy and packs the reply, and a plain `websockets` client doing the same on its side.

@@ -28,6 +28,11 @@ NOT_RUN = {
     'python -c "import torch" 2>/dev/null || pip install torch==2.13.0': "installation",
     'pip install -e ".[dev]" -e ./plugins/rtvla-example': "installation",
     "python -m pytest -q": "the test suite itself",
+    "rtvla serve configs/serve_aloha.yaml": "a server, runs until stopped (tests/test_serve.py)",
+    "rtvla serve configs/serve_state.yaml --shm state": "a server (tests/test_remote.py)",
+    "rtvla run configs/run_remote.yaml --set policy.params.url=ws://127.0.0.1:8000": (
+        "needs a running rtvla serve (tests/test_remote.py runs it against one)"
+    ),
 }
 FAST = {
     "rtvla run configs/demo_kinematic.yaml",
