@@ -13,10 +13,15 @@ and an instant policy (zeros, no compute), per call:
 The servers run in their own processes (rtvla's on uvloop as `rtvla serve` runs, the baseline
 on asyncio as openpi's does); the four clients share one uvloop loop (as the agent's real
 clock runs) and take turns call by call, the order reshuffled every turn, so load drift on a
-shared machine hits all of them alike. Targets (same run): rtvla's websocket median and p99
-<= 1.1x the baseline's; shared-memory median <= 0.25x the websocket baseline's. Then
-throughput (requests per second) with 1, 4 and 8 clients against the served camera checkpoint
-(configs/serve_aloha.yaml), batching on and off.
+shared machine hits all of them alike. It cannot make the scheduler treat the two server
+processes alike: on a loaded machine one or the other is starved for stretches of hundreds of
+calls (the per-tenth ratios show it), so quote several runs. `--pin` puts both servers on one
+CPU (one run queue), which removes that but makes every remote call wait for that CPU.
+
+Targets (same run): rtvla's websocket median and p99 <= 1.1x the baseline's; shared-memory
+median <= 0.25x the websocket baseline's. Then throughput (requests per second) with 1, 4
+and 8 clients against the served camera checkpoint (configs/serve_aloha.yaml), batching on
+and off.
 
     python benchmarks/serve_transport_overhead.py                  # ~2 min on 2 shared cores
     python benchmarks/serve_transport_overhead.py --calls 3000 --throughput-s 6
@@ -157,12 +162,28 @@ def _serve_baseline(out: mp.Queue) -> None:
     asyncio.run(main())
 
 
-def start(target, *args) -> tuple[mp.Process, list[str]]:
+def _pinned(cpus: set[int] | None, target, *args) -> None:
+    if cpus:
+        os.sched_setaffinity(0, cpus)
+    target(*args)
+
+
+def start(target, *args, cpus: set[int] | None = None) -> tuple[mp.Process, list[str]]:
+    """Run a server in a forked process (on `cpus`: every server of a comparison shares one
+    run queue, so the machine's other load cannot favour one of them)."""
     ctx = mp.get_context("fork")
     q: mp.Queue = ctx.Queue()
-    proc = ctx.Process(target=target, args=(*args, q), daemon=True)
+    proc = ctx.Process(target=_pinned, args=(cpus, target, *args, q), daemon=True)
     proc.start()
     return proc, q.get(timeout=120)
+
+
+def _cpu_split() -> tuple[set[int] | None, set[int] | None]:
+    """(servers, clients): the last CPU for the servers, the others for the clients."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None, None
+    return {cpus[-1]}, set(cpus[:-1])
 
 
 # --- clients ---------------------------------------------------------------------------------
@@ -268,8 +289,12 @@ def pct(xs: list[float], q: float) -> float:
 
 def latency(args) -> dict[str, list[float]]:
     shm = f"bench{uuid.uuid4().hex[:8]}"
-    rt_proc, (ws_url, shm_url) = start(_serve_rtvla, _instant_config(shm), True)
-    base_proc, (base_url,) = start(_serve_baseline)
+    servers, clients_cpus = _cpu_split() if args.pin else (None, None)
+    rt_proc, (ws_url, shm_url) = start(_serve_rtvla, _instant_config(shm), True, cpus=servers)
+    base_proc, (base_url,) = start(_serve_baseline, cpus=servers)
+    saved = os.sched_getaffinity(0)
+    if clients_cpus:
+        os.sched_setaffinity(0, clients_cpus)
     try:
         clients = {
             "in-process": _InProcess(),
@@ -279,6 +304,7 @@ def latency(args) -> dict[str, list[float]]:
         }
         return uvloop.run(_interleaved(clients, args.calls, args.warmup))
     finally:
+        os.sched_setaffinity(0, saved)
         for p in (rt_proc, base_proc):
             p.terminate()
             p.join(10)
@@ -343,6 +369,12 @@ def main() -> int:
     )
     p.add_argument("--clients", type=int, nargs="+", default=[1, 4, 8])
     p.add_argument("--no-throughput", action="store_true")
+    p.add_argument(
+        "--pin",
+        action="store_true",
+        help="servers on the last CPU, clients on the others (on a loaded 2-core machine "
+        "every remote transport then waits for that one CPU: ~1.7 ms each)",
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
