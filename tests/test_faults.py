@@ -204,7 +204,9 @@ def test_nan_replies_never_reach_the_robot_and_the_episode_stops_after_n(tmp_pat
     monkeypatch.setattr(ScriptedPolicy, "infer", nan_reply)
     run_agent(tmp_path, duration_s=5.0, inference={"max_consecutive_failures": 4})
     t = trace(tmp_path)
-    assert t["actions"] == []  # nothing valid ever came: nothing was sent
+    # nothing valid ever came: only the driver's safe hold (its setpoint) went out
+    assert all(a["hold"] and a["provenance"] == [] for a in t["actions"])
+    assert all(np.isfinite(a["value"]).all() for a in t["actions"])
     stopped = [e for e in t["events"] if e["event"] == "episode_stopped"]
     assert stopped[0]["reason"] == "inference_failed" and "non-finite" in stopped[0]["detail"]
 

@@ -7,6 +7,7 @@ never violated, and every episode's outcome is recorded. Slow (minutes of wall t
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 
@@ -19,6 +20,7 @@ from rtvla.trace.check import check_run
 from tests.helpers import trace
 
 VMAX = 3.0  # rad/s (and gripper units/s): the envelope's limit in this soak
+SOAK_S = float(os.environ.get("RTVLA_SOAK_S", 1800))  # virtual seconds (shorter: a smoke run)
 
 
 def _rss_mb() -> float:
@@ -33,7 +35,7 @@ def test_thirty_minutes_of_virtual_time_with_latency_spikes(tmp_path):
         {
             "name": "soak",
             "seed": 7,
-            "duration_s": 1800.0,
+            "duration_s": SOAK_S,
             "clock": {
                 "kind": "virtual",
                 "model_latency": {
@@ -94,13 +96,13 @@ def test_thirty_minutes_of_virtual_time_with_latency_spikes(tmp_path):
     third = max(1, len(samples) // 3)
     early, late = np.median(samples[:third]), np.median(samples[-third:])
     print(
-        f"\nsoak: {wall:.0f} s wall for 1800 s virtual; {len(episodes)} episodes, "
+        f"\nsoak: {wall:.0f} s wall for {SOAK_S:.0f} s virtual; {len(episodes)} episodes, "
         f"{summary['successes']} successes; ticks due {summary['ticks_due']}, "
         f"published {summary['ticks_published']}, holds {summary['holds']}, "
         f"clips {summary['clips']}; RSS MB early {early:.0f} late {late:.0f} "
         f"max {max(samples):.0f}; curve {[round(x) for x in samples[:: len(samples) // 12 or 1]]}"
     )
-    assert summary["ticks_due"] == 1800 * 50
+    assert summary["ticks_due"] == round(SOAK_S * 50)
     assert len(ends) >= len(episodes) - 1  # the last may be cut by the run's end
     assert max(steps) <= VMAX / 50 + 1e-9  # the envelope held, every episode
     assert late - early < 100, (early, late)  # MB: flat, not growing with the run
