@@ -101,3 +101,26 @@ class PauseSentinel:
         self._proc.terminate()
         out, _ = self._proc.communicate(timeout=30)
         self.missed = int(out.strip() or 0)
+
+
+def bare_publisher(clock, buffer, robot, dim: int = 2, rate_hz: float = 50.0):
+    """A Publisher on its own (no agent): naive_async holds, no trace, fresh stats."""
+    from rtvla.core.history import PublishedHistory
+    from rtvla.core.ticks import TickGrid
+    from rtvla.interfaces.strategy import StrategyContext
+    from rtvla.plugins.factory import build_strategy
+    from rtvla.runtime.publisher import Publisher
+    from rtvla.runtime.stats import RunStats
+    from rtvla.trace.writer import TraceWriter
+
+    grid = TickGrid(0.0, rate_hz)
+    return Publisher(
+        clock=clock,
+        grid=grid,
+        buffer=buffer,
+        history=PublishedHistory(),
+        strategy=build_strategy("naive_async", {}, StrategyContext(10, dim, grid)),
+        robot=robot,
+        trace=TraceWriter(None),
+        stats=RunStats(),
+    )

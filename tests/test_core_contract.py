@@ -11,17 +11,12 @@ from rtvla.config.loading import validate
 from rtvla.core.buffer import ActionBuffer, StaleTickError
 from rtvla.core.history import PublishedHistory
 from rtvla.core.resample import grid_positions, resample
-from rtvla.core.ticks import TickGrid
 from rtvla.core.types import Contribution, PublishedAction, RequestPlan
-from rtvla.interfaces.strategy import Strategy, StrategyContext
-from rtvla.plugins.factory import build_strategy
+from rtvla.interfaces.strategy import Strategy
 from rtvla.runtime.agent import Agent
 from rtvla.runtime.inference import RejectedReply, validate_actions
-from rtvla.runtime.publisher import Publisher
-from rtvla.runtime.stats import RunStats
 from rtvla.trace.check import check_run
-from rtvla.trace.writer import TraceWriter
-from tests.helpers import BASE, run_agent, trace
+from tests.helpers import BASE, bare_publisher, run_agent, trace
 
 # --- no invented commands ------------------------------------------------------------------
 
@@ -39,22 +34,10 @@ class Robot:
 
 
 def _publisher(robot, buffer, until=0.2):
-    grid = TickGrid(0.0, 50.0)
     clock = VirtualClock()
-    stats = RunStats()
-    strategy = build_strategy("naive_async", {}, StrategyContext(10, 2, grid))
-    pub = Publisher(
-        clock=clock,
-        grid=grid,
-        buffer=buffer,
-        history=PublishedHistory(),
-        strategy=strategy,
-        robot=robot,
-        trace=TraceWriter(None),
-        stats=stats,
-    )
+    pub = bare_publisher(clock, buffer, robot)
     clock.run(lambda: pub.run(until=until))
-    return pub, stats
+    return pub, pub.stats
 
 
 def test_nothing_is_published_before_the_first_command_without_a_safe_hold():

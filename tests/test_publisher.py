@@ -8,13 +8,8 @@ import pytest
 from rtvla.clock.base import Timer
 from rtvla.clock.virtual import VirtualClock
 from rtvla.core.buffer import ActionBuffer
-from rtvla.core.history import PublishedHistory
 from rtvla.core.ticks import TickGrid
-from rtvla.interfaces.strategy import StrategyContext
-from rtvla.plugins.factory import build_strategy
-from rtvla.runtime.publisher import Publisher
-from rtvla.runtime.stats import RunStats
-from rtvla.trace.writer import TraceWriter
+from tests.helpers import bare_publisher
 
 
 class PausingClock(VirtualClock):
@@ -52,24 +47,13 @@ class RecordingRobot:
 def run_publisher(pause_tick: int, pause_s: float, until: float = 1.0):
     grid = TickGrid(0.0, 50.0)
     clock = PausingClock(grid.due(pause_tick), pause_s)
-    buffer = ActionBuffer(2)
-    strategy = build_strategy("naive_async", {}, StrategyContext(10, 2, grid))
-    stats, robot = RunStats(), RecordingRobot()
-    publisher = Publisher(
-        clock=clock,
-        grid=grid,
-        buffer=buffer,
-        history=PublishedHistory(),
-        strategy=strategy,
-        robot=robot,
-        trace=TraceWriter(None),
-        stats=stats,
-    )
+    robot = RecordingRobot()
+    publisher = bare_publisher(clock, ActionBuffer(2), robot)
     published: list[int] = []
     original = publisher.publish
     publisher.publish = lambda tick: published.append(tick) or original(tick)
     clock.run(lambda: publisher.run(until=until))
-    return published, stats, robot
+    return published, publisher.stats, robot
 
 
 def test_a_pause_mid_run_skips_the_passed_ticks_and_keeps_the_grid():

@@ -16,6 +16,20 @@ class StaleTickError(ValueError):
     """Raised when something tries to buffer an action for a tick already published."""
 
 
+def checked_action(
+    tick: int, value: np.ndarray, action_dim: int, last_published: int | None
+) -> np.ndarray:
+    """`value` as a float64 (action_dim,) copy, or the error a write for `tick` deserves."""
+    if last_published is not None and tick <= last_published:
+        raise StaleTickError(f"tick {tick} was already published (last published {last_published})")
+    value = np.array(value, dtype=np.float64)
+    if value.shape != (action_dim,):
+        raise ValueError(f"action shape {value.shape} != ({action_dim},)")
+    if not np.all(np.isfinite(value)):
+        raise ValueError(f"non-finite action for tick {tick}")
+    return value
+
+
 class BufferView:
     """Read access to buffered actions (what strategies see)."""
 
@@ -55,20 +69,10 @@ class ActionBuffer(BufferView):
         self.last_published_tick: int | None = None
 
     def _check(self, tick: int, value: np.ndarray) -> np.ndarray:
-        if self.last_published_tick is not None and tick <= self.last_published_tick:
-            raise StaleTickError(
-                f"tick {tick} was already published (last published {self.last_published_tick})"
-            )
-        value = np.asarray(value, dtype=np.float64)
-        if value.shape != (self.action_dim,):
-            raise ValueError(f"action shape {value.shape} != ({self.action_dim},)")
-        if not np.all(np.isfinite(value)):
-            raise ValueError(f"non-finite action for tick {tick}")
-        return value
+        return checked_action(tick, value, self.action_dim, self.last_published_tick)
 
     def put(self, tick: int, value: np.ndarray, provenance: tuple[Contribution, ...]) -> None:
-        value = self._check(tick, value)
-        self._entries[tick] = BufferedAction(tick, value.copy(), tuple(provenance))
+        self._entries[tick] = BufferedAction(tick, self._check(tick, value), tuple(provenance))
 
     def get(self, tick: int) -> BufferedAction | None:
         return self._entries.get(tick)
@@ -150,13 +154,8 @@ class StagedWrites(BufferView):
         return sorted(set(base) | set(self.writes))
 
     def put(self, tick: int, value: np.ndarray, provenance: tuple[Contribution, ...]) -> None:
-        if self.last_published_tick is not None and tick <= self.last_published_tick:
-            raise StaleTickError(
-                f"tick {tick} was already published (last published {self.last_published_tick})"
-            )
-        value = np.array(value, dtype=np.float64)
-        if value.shape != (self.action_dim,):
-            raise ValueError(f"action shape {value.shape} != ({self.action_dim},)")
+        """Checked now (stale tick, shape, finite), so a strategy's bug names its own write."""
+        value = checked_action(tick, value, self.action_dim, self.last_published_tick)
         self.writes[tick] = BufferedAction(tick, value, tuple(provenance))
 
     def clear_from(self, tick: int) -> None:
