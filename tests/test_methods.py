@@ -6,7 +6,8 @@ in virtual time with the report's latencies, and its trace shows its mechanism:
 - RTC and training-time RTC: the prefix Y is what was published for ticks k0 .. k0+d-1, and
   the chunk agrees with it (training-time RTC exactly: the prefix is painted in);
 - Legato: the anchor (omega = 1 for i < d) puts Y into the chunk exactly;
-- VLASH: the injected state is the command published for tick k0 + d - 1;
+- VLASH: the injected state is the command published for tick k0 + d - 1, and the chunk
+  runs from tick k0 + d;
 
 and every run passes `rtvla.trace.check.check_run`. One episode, a few seconds of sim each.
 The training-based methods' shipped configs need their checkpoints (checkpoints/methods/);
@@ -289,6 +290,11 @@ def test_vlash_injects_the_command_for_tick_k0_plus_d_minus_1(tmp_path_factory):
         if p.future_tick < c["ready_tick"] and p.future_tick in pub:  # as planned, unclipped
             np.testing.assert_array_equal(p.future_state, pub[p.future_tick])
             checked += 1
+        # The chunk runs from the tick after its state: index j at k0 + d + j.
+        start = p.future_tick + 1
+        placed = [(j, k) for j, k in enumerate(c["ticks"]) if k is not None]
+        assert placed and all(k == start + j for j, k in placed)
+        assert placed[0][1] == max(start, c["ready_tick"])
     assert checked >= 2
 
 

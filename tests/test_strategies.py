@@ -325,6 +325,33 @@ def test_vlash_conditions_on_the_command_for_tick_k0_plus_d_minus_1():
     assert strategy.plan(empty).future_state is None  # nothing commanded yet
 
 
+def test_vlash_executes_the_chunk_from_the_tick_after_its_state():
+    """The chunk conditioned on the command for k0 + d - 1 starts at k0 + d: index j goes to
+    tick k0 + d + j; a late chunk loses the passed ticks, an early one lets the old plan run
+    until its start."""
+    strategy = build_strategy("vlash", {}, sctx(20))
+    plan = strategy.plan(example_ctx(delay=4))  # k0 = 10, state = command for tick 13
+    assert plan.extra == {"vlash_start_tick": 14}
+    actions = np.arange(40.0).reshape(20, D)
+    for ready, first in ((12, 14), (14, 14), (17, 17)):
+        buf = ActionBuffer(D)
+        for k in range(30):
+            buf.put(k, value(k), (Contribution(0, k, 1.0),))
+        for k in range(ready):
+            buf.take(k)
+        c = Chunk(1, 1, 1, GRID.due(9), 10, ready, actions, plan)
+        merge(strategy, buf, c)
+        assert buf.ticks()[0] == ready
+        for k in range(ready, first):  # the old plan
+            assert buf.get(k).provenance == (Contribution(0, k, 1.0),)
+        for k in range(first, 34):
+            assert buf.get(k).provenance == (Contribution(1, k - 14, 1.0),)
+            np.testing.assert_array_equal(buf.get(k).value, actions[k - 14])
+        assert buf.last_tick() == 33
+    # Measured state (d = 0): the chunk starts at k0 as predicted.
+    assert strategy.plan(example_ctx(delay=0)).extra == {"vlash_start_tick": 10}
+
+
 def test_strategy_params_are_strict():
     for name in (
         "temporal_ensembling",

@@ -1,10 +1,15 @@
 """VLASH (mit-han-lab/vlash): condition on the state the robot will be in when the new chunk
 takes over, the commanded action for tick k0 + d - 1 (published, else still buffered),
-instead of the measured state; the chunk then hands over like naive async.
+instead of the measured state, and execute the chunk from there: its action 0 is for tick
+k0 + d, the tick after the state it was conditioned on (VLASH's `VLASHAsyncManager` switches to
+the new chunk's action 0 right after the action it used as state; its objective trains state
+a[t+o-1] with target a[t+o : t+o+H]). So index j is placed at tick k0 + d + j, not at
+`chunk.predicted_tick(j)`; the staged placements (the trace's `ticks`) say where.
 
 d is the planning context's estimate in publish ticks. With d = 0, or nothing commanded for
-that tick yet, the measured state is used (VLASH's offset 0). Needs a checkpoint trained with
-the `vlash` objective (offset augmentation).
+that tick yet, the measured state is used (VLASH's offset 0) and the chunk starts at k0. A
+chunk that arrives later than planned loses the indices whose ticks have passed; until an
+early one's start, the old plan runs on. Needs a checkpoint trained with the `vlash` objective.
 """
 
 from __future__ import annotations
@@ -14,9 +19,11 @@ from typing import ClassVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from rtvla.core.buffer import StagedWrites
-from rtvla.core.types import Chunk, RequestPlan
+from rtvla.core.types import Chunk, Contribution, RequestPlan
 from rtvla.interfaces.strategy import PlanningContext, Strategy, StrategyContext
-from rtvla_methods.strategies.common import PlanLog, model_horizon, replace_from_ready
+from rtvla_methods.strategies.common import PlanLog, model_horizon
+
+EXTRA_KEY = "vlash_start_tick"  # RequestPlan.extra: the tick the chunk's action 0 is for
 
 
 class VlashParams(BaseModel):
@@ -39,13 +46,24 @@ class VlashStrategy(Strategy):
         s = self.params.horizon or max(1, h - d)
         tick = ctx.start_tick + ctx.delay - 1 if ctx.delay > 0 else None
         state = None if tick is None else ctx.committed(tick)
+        start = ctx.start_tick if state is None else tick + 1
         plan = RequestPlan(
             delay=d,
             horizon=min(s, h),
             future_state=None if state is None else state.copy(),
+            extra={EXTRA_KEY: start},
         )
         self.plans.add(ctx, plan, future_tick=None if state is None else tick)
         return plan
 
+    @staticmethod
+    def start_tick(chunk: Chunk) -> int:
+        """The tick the chunk's action 0 is for."""
+        return int((chunk.plan.extra or {}).get(EXTRA_KEY, chunk.start_tick))
+
     def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
-        replace_from_ready(chunk, staged)
+        start = self.start_tick(chunk)
+        first = max(chunk.ready_tick, start)
+        staged.clear_from(first)
+        for j in range(first - start, chunk.horizon):
+            staged.put(start + j, chunk.actions[j], (Contribution(chunk.chunk_id, j, 1.0),))
