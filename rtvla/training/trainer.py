@@ -133,6 +133,8 @@ class Trainer:
     ) -> None:
         self.config = config
         c = config
+        # the code this run imported, recorded once (the tree may change while it trains)
+        self.git_revision = git_revision()
         if c.torch_threads:
             torch.set_num_threads(c.torch_threads)
         self.device = torch.device(c.device)
@@ -266,7 +268,7 @@ class Trainer:
             normalizer=self.normalizer,
             model_state=self.model.state_dict(),
             train_config=self.config.model_dump(mode="json"),
-            git_revision=git_revision(),
+            git_revision=self.git_revision,
             step=self.step,
             optimizer_state=self.optimizer.state_dict(),
             generator_state=self.generator.get_state(),
