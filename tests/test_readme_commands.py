@@ -33,6 +33,8 @@ NOT_RUN = {
     "rtvla run configs/run_remote.yaml --set policy.params.url=ws://127.0.0.1:8000": (
         "needs a running rtvla serve (tests/test_remote.py runs it against one)"
     ),
+    "rtvla eval configs/methods/eval_table.yaml --no-figures": "the methods evaluation (long)",
+    "python benchmarks/methods_table.py runs/eval/methods_table": "reads that evaluation's output",
 }
 FAST = {
     "rtvla run configs/demo_kinematic.yaml",
@@ -42,6 +44,11 @@ FAST = {
     "rtvla plugins",
     "rtvla collect configs/collect_transfer_cube.yaml --episodes 100 --dry-run",
     "rtvla collect configs/collect_default.yaml --episodes 300 --out data/transfer_cube_default",
+}
+# method runs (their success is the methods table's business): they run, without errors
+METHOD_RUNS = {
+    "rtvla run configs/methods/temporal_smoothing.yaml",
+    "rtvla run configs/methods/rtc.yaml --episodes 30 --set seed=1000 --no-status",
 }
 SLOW = {
     "rtvla run configs/demo.yaml",
@@ -115,7 +122,7 @@ def in_fresh(fresh, monkeypatch):
 
 
 def test_every_readme_command_is_classified():
-    known = set(NOT_RUN) | FAST | SLOW | set(NEEDS_DATA)
+    known = set(NOT_RUN) | FAST | SLOW | METHOD_RUNS | set(NEEDS_DATA)
     unknown = [c for c in readme_commands() if c not in known]
     assert not unknown, f"README commands this test does not run or classify: {unknown}"
     assert set(NEEDS_DATA) <= set(readme_commands())
@@ -196,3 +203,12 @@ def test_slow_readme_command_runs_on_a_fresh_clone(in_fresh, cmd, capsys):
             counters = json.loads((Path(run_dir) / "summary.json").read_text())["counters"]
             for key in ("robot_physics_lag_p99_us", "robot_render_late", "robot_frames_skipped"):
                 assert key in counters, counters
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cmd", sorted(METHOD_RUNS))
+def test_readme_method_run_runs_on_a_fresh_clone(in_fresh, cmd, capsys):
+    code = main(shortened(cmd))
+    out = capsys.readouterr()
+    assert code == 0, out.err[-2000:]
+    assert "errors 0" in out.out
