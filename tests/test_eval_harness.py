@@ -31,7 +31,7 @@ def tiny_config(tmp_path: Path, **over) -> Path:
                 "name": "mujoco_aloha",
                 "params": {
                     "task": "transfer_cube",
-                    "time_limit_s": 2.5,
+                    "time_limit_s": 1.8,
                     "cameras": [],
                     "privileged": True,
                 },

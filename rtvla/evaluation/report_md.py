@@ -169,6 +169,8 @@ def _metric(m: dict, what: str) -> float | None:
         return None
     if what == "max_acc":
         return c["max_acc"]["median_trial"]
+    if what == "max_acc_worst":
+        return c["max_acc"]["worst_trial"]
     return c[what]
 
 
@@ -193,9 +195,10 @@ def orderings(res: dict) -> list[str]:
     lines = [
         "## The report's orderings in the sim",
         "",
-        "Among the methods that stand for the report's six (config field `paper`); max "
-        f"acceleration is the median trial's for `{res['joint']}`. Accelerations at different "
-        "publication rates are not comparable (1/h^2), as in the report (Legato at 50 Hz).",
+        "Among the methods that stand for the report's six (config field `paper`), for "
+        f"`{res['joint']}`. Accelerations are compared only among methods at the same "
+        "publication rate: finite differences scale with 1/h^2 (the report compares Legato at "
+        "50 Hz with the rest at 30 Hz).",
         "",
     ]
 
@@ -205,12 +208,20 @@ def orderings(res: dict) -> list[str]:
     def pool_with(m: dict) -> list[dict]:
         return [m if x["paper"] == m["paper"] else x for x in primary]
 
+    def same_rate(m: dict) -> list[dict]:
+        hz = m["rates"].get("publish_hz")
+        return [x for x in primary if x["rates"].get("publish_hz") == hz]
+
     checks = []
-    for m in paper.get("naive_async", [])[:1]:
-        checks.append(("naive async has the worst max acceleration", m, primary, "max_acc", True))
-    for m in paper.get("temporal_smoothing", [])[:1]:
-        text = "temporal smoothing has the lowest max acceleration"
-        checks.append((text, m, primary, "max_acc", False))
+    for key, text, highest in (
+        ("naive_async", "naive async has the worst max acceleration", True),
+        ("temporal_smoothing", "temporal smoothing has the lowest max acceleration", False),
+    ):
+        for m in paper.get(key, [])[:1]:
+            hz = m["rates"].get("publish_hz")
+            for what, which in (("max_acc", "median trial"), ("max_acc_worst", "worst trial")):
+                label = f"{text} ({which}, among the methods publishing at {hz} Hz)"
+                checks.append((label, m, same_rate(m), what, highest))
     for m in paper.get("legato", []):
         pool = pool_with(m)
         checks.append(
