@@ -1,9 +1,10 @@
 # Inference-time RTC.
 # MuJoCo ALOHA transfer cube in virtual time with the report's timing: the driver's
 # latency chain on (its defaults are the report's Table 1), model latency
-# 107.1 +- 10.8 ms: the cost model T = T_cond + N k T_step
-# with 12.06 and 4.95 ms and k = 1.92, the cost of a guided (vjp) step in plain steps
-# measured by benchmarks/sampler_cost.py (this CPU, 1 thread; std scaled alike);
+# 123.4 +- 12.4 ms: the cost model T = T_cond + N k T_step
+# with 12.06 and 4.95 ms and k = 2.25, the cost of a guided (vjp) step in plain steps:
+# benchmarks/sampler_cost.py measured 2.1-2.4 (README, two runs) and 1.92 (a third),
+# this CPU, 1 thread; k is the middle of the two runs; std scaled alike;
 # inference 3 Hz (the report's Table 3);
 # publish 50 Hz (the sim's control rate).
 #   rtvla run configs/methods/rtc.yaml          # 3 episodes, one per cube condition
@@ -19,7 +20,7 @@ duration_s: null
 episodes: 3
 clock:
   kind: virtual
-  model_latency: {kind: normal, ms: 107.1, std_ms: 10.8}
+  model_latency: {kind: normal, ms: 123.4, std_ms: 12.4}
 rates:
   observation_hz: 50
   inference_hz: 3
