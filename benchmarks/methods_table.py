@@ -8,9 +8,8 @@ episode time (a failure counts with its time limit, as `rtvla eval` does), Tail 
 Gap on `left_j3` pooled over all trials' overlap / handover ticks, max |acceleration| on
 `left_j3` and averaged over the 12 arm joints (median trial, the report's "representative"
 one), and inference calls per second of episode time. Reads the per-trial records
-(`trials/<method>/<condition>/<trial>.json`) and, where the traces were kept, recomputes the
-gaps with each chunk's tick axis where its strategy placed it (the same as `rtvla eval`'s for
-every method but VLASH, whose chunk runs from k0 + d).
+(`trials/<method>/<condition>/<trial>.json`). Each chunk's `start_tick` in the trace is the
+tick its action 0 is for (VLASH's plan says k0 + d), so the gaps are `rtvla eval`'s own.
 """
 
 from __future__ import annotations
@@ -18,14 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from rtvla.evaluation.aggregate import arm_joints, resolve_joint
-from rtvla.evaluation.continuity import EpisodeContinuity, GapSums, episode_continuity
-from rtvla.evaluation.trace_io import ChunkRecord, load_run
+from rtvla.evaluation.continuity import EpisodeContinuity, GapSums
 
 ORDER = [
     "sync",
@@ -39,31 +36,11 @@ ORDER = [
 ]
 
 
-def placement_aligned(chunk: ChunkRecord) -> ChunkRecord:
-    """The chunk with its tick axis where the strategy placed it. `rtvla eval` takes index j
-    as the prediction for start_tick + j; VLASH runs its chunk from k0 + d (the trace's
-    `ticks` say so), so its previous chunk's prediction for a tick is read at the shift."""
-    starts = {t - j for j, t in enumerate(chunk.placed) if t is not None}
-    if len(starts) != 1:
-        return chunk
-    return replace(chunk, start_tick=starts.pop())
-
-
-def continuity_from_trace(trace_dir: Path) -> dict:
-    trace = load_run(trace_dir)
-    (ep,) = trace.episodes.values()
-    ep.chunks[:] = [placement_aligned(c) for c in ep.chunks]
-    return episode_continuity(ep, trace.period).to_json()
-
-
 def load(out: Path) -> dict[str, list[dict]]:
-    """Per-trial records; continuity recomputed from the kept traces, placement-aligned."""
+    """Per-trial records by method."""
     by_method: dict[str, list[dict]] = {}
     for path in sorted((out / "trials").glob("*/*/*.json")):
         rec = json.loads(path.read_text())
-        trace_dir = out / "traces" / path.relative_to(out / "trials").with_suffix("")
-        if trace_dir.is_dir():
-            rec["continuity"] = continuity_from_trace(trace_dir)
         by_method.setdefault(path.parts[-3], []).append(rec)
     if not by_method:
         raise SystemExit(f"no trial records under {out / 'trials'}")

@@ -331,7 +331,7 @@ def test_vlash_executes_the_chunk_from_the_tick_after_its_state():
     until its start."""
     strategy = build_strategy("vlash", {}, sctx(20))
     plan = strategy.plan(example_ctx(delay=4))  # k0 = 10, state = command for tick 13
-    assert plan.extra == {"vlash_start_tick": 14}
+    assert plan.start_tick == 14
     actions = np.arange(40.0).reshape(20, D)
     for ready, first in ((12, 14), (14, 14), (17, 17)):
         buf = ActionBuffer(D)
@@ -339,7 +339,8 @@ def test_vlash_executes_the_chunk_from_the_tick_after_its_state():
             buf.put(k, value(k), (Contribution(0, k, 1.0),))
         for k in range(ready):
             buf.take(k)
-        c = Chunk(1, 1, 1, GRID.due(9), 10, ready, actions, plan)
+        # the core starts the chunk where the plan says (k0 = 10 stays the chunk's obs_tick)
+        c = Chunk(1, 1, 1, GRID.due(9), plan.start_tick, ready, actions, plan, obs_tick=10)
         merge(strategy, buf, c)
         assert buf.ticks()[0] == ready
         for k in range(ready, first):  # the old plan
@@ -349,7 +350,7 @@ def test_vlash_executes_the_chunk_from_the_tick_after_its_state():
             np.testing.assert_array_equal(buf.get(k).value, actions[k - 14])
         assert buf.last_tick() == 33
     # Measured state (d = 0): the chunk starts at k0 as predicted.
-    assert strategy.plan(example_ctx(delay=0)).extra == {"vlash_start_tick": 10}
+    assert strategy.plan(example_ctx(delay=0)).start_tick == 10
 
 
 def test_strategy_params_are_strict():

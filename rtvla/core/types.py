@@ -64,6 +64,9 @@ class RequestPlan:
     prefix_valid: np.ndarray | None = None
     future_state: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+    # The tick the chunk's action 0 is for; None: k0. A strategy that conditions on a future
+    # state (VLASH: the command for k0 + d - 1) says its chunk starts later (k0 + d).
+    start_tick: int | None = None
 
 
 @dataclass(frozen=True)
@@ -96,13 +99,15 @@ class Chunk:
     """A predicted chunk placed on the tick axis.
 
     `actions` (M, D) is the chunk on the publish grid: index j is the policy's prediction for
-    tick `start_tick + j` (k0 = the first tick after the observation's stamp). When the policy's
-    action period differs from the publish period, the core resampled the policy's H actions
-    (`model_actions`) onto that grid; otherwise both are the same array.
+    tick `start_tick + j`. `start_tick` is k0 (`obs_tick`, the first tick after the
+    observation's stamp) unless the plan said otherwise (`RequestPlan.start_tick`). When the
+    policy's action period differs from the publish period, the core resampled the policy's H
+    actions (`model_actions`) onto that grid; otherwise both are the same array.
     `ready_tick` is the first tick that was neither due nor published when the chunk arrived
     (a tick due exactly at the arrival time still counts as not yet due);
-    `delay` = ready_tick - start_tick. Where each action was actually placed is what the
-    strategy's staged writes say (the chunk trace records it), not something derived here.
+    `delay` = ready_tick - k0, the realized inference delay d. Where each action was actually
+    placed is what the strategy's staged writes say (the chunk trace records it), not
+    something derived here.
     """
 
     chunk_id: int
@@ -116,10 +121,15 @@ class Chunk:
     model_actions: np.ndarray | None = None
     action_period: float | None = None
     publish_period: float | None = None
+    obs_tick: int | None = None  # k0; None: the same as start_tick
+
+    @property
+    def k0(self) -> int:
+        return self.start_tick if self.obs_tick is None else self.obs_tick
 
     @property
     def delay(self) -> int:
-        return self.ready_tick - self.start_tick
+        return self.ready_tick - self.k0
 
     @property
     def horizon(self) -> int:

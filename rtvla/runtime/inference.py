@@ -258,6 +258,14 @@ class InferenceLoop:
             start_offset_s=self.grid.due(start_tick) - obs.stamp,
         )
 
+    @staticmethod
+    def _chunk_start(plan: RequestPlan, k0: int) -> int:
+        if plan.start_tick is None:
+            return k0
+        if plan.start_tick < k0:
+            raise ValueError(f"plan.start_tick {plan.start_tick} is before k0 {k0}")
+        return int(plan.start_tick)
+
     def _record(self, base: dict, **fields) -> None:
         self.trace.write("requests", {**base, **fields})
 
@@ -283,7 +291,12 @@ class InferenceLoop:
         except Exception as exc:
             self._record(base, chunk=None, error=f"plan: {exc!r}")
             raise
-        request = self._request(request_id, obs, plan, ctx.start_tick)
+        try:
+            chunk_start = self._chunk_start(plan, ctx.start_tick)
+        except ValueError as exc:
+            self._record(base, chunk=None, error=f"plan: {exc}")
+            raise
+        request = self._request(request_id, obs, plan, chunk_start)
         t_send = self.clock.now()
         self.stats.requests_sent += 1
         base.update(
@@ -339,7 +352,8 @@ class InferenceLoop:
             request_id=request_id,
             obs_seq=obs.seq,
             obs_stamp=obs.stamp,
-            start_tick=ctx.start_tick,
+            start_tick=self._chunk_start(plan, ctx.start_tick),
+            obs_tick=ctx.start_tick,
             ready_tick=ready_tick,
             actions=actions,
             plan=plan,

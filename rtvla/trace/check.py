@@ -122,8 +122,9 @@ def _check_delays(t: dict, problems: list[str]) -> None:
     requests = {r["request"]: r for r in t["requests"]}
     period = None
     for c in t["chunks"]:
-        if c["delay_realized"] != c["ready_tick"] - c["start_tick"]:
-            problems.append(f"chunk {c['chunk']}: delay_realized != ready_tick - start_tick")
+        k0 = c.get("k0", c["start_tick"])
+        if c["delay_realized"] != c["ready_tick"] - k0:
+            problems.append(f"chunk {c['chunk']}: delay_realized != ready_tick - k0")
         r = requests.get(c["request"])
         if r is None:
             problems.append(f"chunk {c['chunk']}: request {c['request']} not traced")

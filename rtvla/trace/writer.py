@@ -157,6 +157,7 @@ class TraceWriter:
             "obs_seq": chunk.obs_seq,
             "obs_stamp": chunk.obs_stamp,
             "start_tick": chunk.start_tick,
+            "k0": chunk.k0,
             "ready_tick": chunk.ready_tick,
             "delay": chunk.delay,
             "delay_estimated": delay_estimated,

@@ -3,8 +3,9 @@ takes over, the commanded action for tick k0 + d - 1 (published, else still buff
 instead of the measured state, and execute the chunk from there: its action 0 is for tick
 k0 + d, the tick after the state it was conditioned on (VLASH's `VLASHAsyncManager` switches to
 the new chunk's action 0 right after the action it used as state; its objective trains state
-a[t+o-1] with target a[t+o : t+o+H]). So index j is placed at tick k0 + d + j, not at
-`chunk.predicted_tick(j)`; the staged placements (the trace's `ticks`) say where.
+a[t+o-1] with target a[t+o : t+o+H]). The plan says so (`RequestPlan.start_tick = k0 + d`), so
+the chunk's `start_tick` is k0 + d and index j, placed at `chunk.predicted_tick(j)`, is for
+tick k0 + d + j in the trace too.
 
 d is the planning context's estimate in publish ticks. With d = 0, or nothing commanded for
 that tick yet, the measured state is used (VLASH's offset 0) and the chunk starts at k0. A
@@ -22,8 +23,6 @@ from rtvla.core.buffer import StagedWrites
 from rtvla.core.types import Chunk, Contribution, RequestPlan
 from rtvla.interfaces.strategy import PlanningContext, Strategy, StrategyContext
 from rtvla_methods.strategies.common import PlanLog, model_horizon
-
-EXTRA_KEY = "vlash_start_tick"  # RequestPlan.extra: the tick the chunk's action 0 is for
 
 
 class VlashParams(BaseModel):
@@ -51,19 +50,14 @@ class VlashStrategy(Strategy):
             delay=d,
             horizon=min(s, h),
             future_state=None if state is None else state.copy(),
-            extra={EXTRA_KEY: start},
+            start_tick=start,
         )
         self.plans.add(ctx, plan, future_tick=None if state is None else tick)
         return plan
 
-    @staticmethod
-    def start_tick(chunk: Chunk) -> int:
-        """The tick the chunk's action 0 is for."""
-        return int((chunk.plan.extra or {}).get(EXTRA_KEY, chunk.start_tick))
-
     def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
-        start = self.start_tick(chunk)
-        first = max(chunk.ready_tick, start)
+        first = max(chunk.ready_tick, chunk.start_tick)
         staged.clear_from(first)
-        for j in range(first - start, chunk.horizon):
-            staged.put(start + j, chunk.actions[j], (Contribution(chunk.chunk_id, j, 1.0),))
+        for j in range(first - chunk.start_tick, chunk.horizon):
+            provenance = (Contribution(chunk.chunk_id, j, 1.0),)
+            staged.put(chunk.predicted_tick(j), chunk.actions[j], provenance)
