@@ -14,6 +14,11 @@ recorded too, as LeRobot's `observation.environment_state`.
 
 `--dry-run` writes nothing: it runs N seeds per condition state-only and prints the expert's
 success rate per task and condition (with 95% Wilson intervals and completion times).
+
+`policy.params.variants: multimodal` draws one of the task's two expert modes per episode from
+its seed (robots/mujoco_aloha/modes.py; `policy.params.mode` forces one, to measure it); each
+episode's `mode` (its index; no columns for the default expert) and `mode_name` go to the dataset's
+per-episode metadata, and the dry run adds a row per mode.
 """
 
 from __future__ import annotations
@@ -71,10 +76,11 @@ def _setup(args: argparse.Namespace):
     expert = validate_params(ExpertPolicy, config.policy.params, "policy.params")
     if expert.task != params.task:
         raise ConfigError(f"policy.params.task {expert.task!r} != robot task {params.task!r}")
+    _mode_of(params, expert, 0)  # a bad variant set or forced mode fails here, named
     hz = config.rates.publish_hz
     if not float(hz).is_integer():
         raise ConfigError(f"rates.publish_hz must be a whole number of frames per second: {hz}")
-    return config, params, expert.jitter, int(hz)
+    return config, params, expert, int(hz)
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -83,23 +89,34 @@ def handle(args: argparse.Namespace) -> int:
     if not args.dry_run and args.out is None:
         return fail("--out DIR is required (or use --dry-run)")
     try:
-        config, params, jitter, hz = _setup(args)
+        config, params, expert, hz = _setup(args)
     except (ConfigError, ParamsError, ValueError) as exc:
         return fail(str(exc))
     logs.configure(config.log.format, "warning")
     seed0 = config.seed if args.seed is None else args.seed
     if args.dry_run:
-        return dry_run(params, jitter, hz, args.episodes, seed0, not args.no_progress)
-    return record(args, params, jitter, hz, seed0)
+        return dry_run(params, expert, hz, args.episodes, seed0, not args.no_progress)
+    return record(args, params, expert, hz, seed0)
 
 
-def _controller(jitter: bool):
+def _expert_controller(robot, expert):
+    """The scripted expert with the policy params' jitter and variant set."""
     from rtvla.robots.mujoco_aloha.rollout import ExpertController
 
-    return lambda robot: ExpertController(robot, jitter=jitter)
+    return ExpertController(robot, jitter=expert.jitter, variants=expert.variants, mode=expert.mode)
 
 
-def dry_run(params, jitter: bool, hz: int, n: int, seed0: int, progress: bool) -> int:
+def _controller(expert):
+    return lambda robot: _expert_controller(robot, expert)
+
+
+def _mode_of(params, expert, seed: int) -> int | None:
+    from rtvla.robots.mujoco_aloha.modes import choose_mode
+
+    return choose_mode(expert.variants, params.task, seed, expert.mode)
+
+
+def dry_run(params, expert, hz: int, n: int, seed0: int, progress: bool) -> int:
     from tqdm import tqdm
 
     from rtvla.robots.mujoco_aloha.rollout import run_episodes
@@ -107,15 +124,20 @@ def dry_run(params, jitter: bool, hz: int, n: int, seed0: int, progress: bool) -
 
     task = get_task(params.task)
     conditions = list(params.conditions or task.conditions)
+    from rtvla.robots.mujoco_aloha.modes import mode_name
+
     rows = []
+    by_mode: dict[str, list[bool]] = {}
     start = time.perf_counter()
     for cond in conditions:
         p = params.model_copy(update={"conditions": [cond], "cameras": []})
         seeds = list(range(seed0, seed0 + n))
-        eps = run_episodes(p, seeds, _controller(jitter), hz=hz, tail_s=0.0, keep_images=False)
+        eps = run_episodes(p, seeds, _controller(expert), hz=hz, tail_s=0.0, keep_images=False)
         ok, times = 0, []
         for ep in tqdm(eps, total=n, desc=f"{task.name}/{cond}", disable=not progress):
             ok += ep.success
+            name = mode_name(task.name, _mode_of(params, expert, ep.seed))
+            by_mode.setdefault(name, []).append(bool(ep.success))
             if ep.success:
                 times.append(ep.elapsed_s)
         rows.append((cond, ok, n, wilson(ok, n), float(np.mean(times)) if times else None))
@@ -125,6 +147,12 @@ def dry_run(params, jitter: bool, hz: int, n: int, seed0: int, progress: bool) -
     for cond, ok, total, (lo, hi), t in rows:
         t_s = "-" if t is None else f"{t:.2f} s"
         print(f"  {cond:<14} {ok:>4}/{total:<4} {ok / total:>6.1%}  [{lo:.3f}, {hi:.3f}]  {t_s:>9}")
+    if expert.variants != "default":
+        for name, oks in sorted(by_mode.items()):
+            ok, total = sum(oks), len(oks)
+            lo, hi = wilson(ok, total)
+            label = f"mode {name}"
+            print(f"  {label:<18} {ok:>4}/{total:<4} {ok / total:>6.1%}  [{lo:.3f}, {hi:.3f}]")
     print(f"  {sum(r[2] for r in rows)} episodes in {wall:.1f} s wall")
     return 0
 
@@ -155,6 +183,14 @@ class PoseRecorder:
         return self.controller(t, obs)
 
 
+def _mode_metadata(task: str, mode: int | None, mode_name) -> dict:
+    """The episode's expert mode columns; none for the default expert, so datasets recorded
+    with it keep exactly their old metadata."""
+    if mode is None:
+        return {}
+    return {"mode": int(mode), "mode_name": mode_name(task, mode)}
+
+
 def _next_seed(root: Path) -> int:
     """One past the largest episode seed a dataset records (0 if none): appended episodes
     never repeat a scene."""
@@ -165,14 +201,15 @@ def _next_seed(root: Path) -> int:
     return max((int(s) + 1 for s in seeds if s is not None), default=0)
 
 
-def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) -> int:
+def record(args: argparse.Namespace, params, expert_params, hz: int, seed0: int) -> int:
     from tqdm import tqdm
 
     from rtvla.clock.virtual import VirtualClock
     from rtvla.datasets import LeRobotWriter
     from rtvla.interfaces.robot import RobotContext
     from rtvla.robots.mujoco_aloha import MujocoAlohaRobot
-    from rtvla.robots.mujoco_aloha.rollout import ExpertController, record_episode
+    from rtvla.robots.mujoco_aloha.modes import mode_name
+    from rtvla.robots.mujoco_aloha.rollout import record_episode
     from rtvla.robots.mujoco_aloha.tasks import get_task
 
     features = {"observation.state": (14,), "action": (14,)}
@@ -197,7 +234,7 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
         print(f"resuming {args.out}: {writer.resumed_episodes} episodes, new seeds from {seed0}")
     clock = VirtualClock()
     robot = MujocoAlohaRobot(params, RobotContext(clock, seed0))
-    expert = ExpertController(robot, jitter=jitter)
+    controller = expert = _expert_controller(robot, expert_params)
     if params.privileged:
         expert = PoseRecorder(expert)
     kept, failed, attempt = 0, 0, 0
@@ -235,6 +272,7 @@ def record(args: argparse.Namespace, params, jitter: bool, hz: int, seed0: int) 
                     "seed": ep.seed,
                     "condition": ep.condition,
                     "completion_s": float(ep.elapsed_s),
+                    **_mode_metadata(params.task, controller.mode, mode_name),
                 },
             )
             kept += 1

@@ -20,6 +20,7 @@ from rtvla.core.types import PolicyReply, PolicyRequest
 from rtvla.interfaces.policy import PolicyBackend, PolicySpec
 from rtvla.interfaces.sampler import Sampler
 from rtvla.robots.mujoco_aloha.experts import ExpertPlan, ExpertPlanner, expert_rng
+from rtvla.robots.mujoco_aloha.modes import choose_mode
 from rtvla.robots.mujoco_aloha.tasks import get_task
 
 REQUIRED_EXTRAS = ("object_init", "episode_time", "episode_seed", "condition_index")
@@ -31,6 +32,10 @@ class ExpertParams(BaseModel):
     task: Literal["transfer_cube", "insertion"] = "transfer_cube"
     horizon: int = Field(50, ge=1)
     jitter: bool = Field(True, description="the same small randomization as `rtvla collect`")
+    variants: Literal["default", "multimodal"] = Field(
+        "default", description="'multimodal': a mode per episode from its seed (modes.py)"
+    )
+    mode: int | None = Field(None, ge=0, description="force one multimodal mode (to measure it)")
 
 
 class ExpertPolicy(PolicyBackend):
@@ -41,6 +46,7 @@ class ExpertPolicy(PolicyBackend):
         if spec.action_dim != 14:
             raise ValueError(f"the expert drives the 14-D ALOHA robot, not {spec.action_dim}-D")
         self.task = get_task(params.task)
+        choose_mode(params.variants, self.task.name, 0, params.mode)  # a bad setting fails now
         self._planners: dict[str, ExpertPlanner] = {}
         self._plans: dict[tuple, ExpertPlan] = {}
 
@@ -59,9 +65,10 @@ class ExpertPolicy(PolicyBackend):
                 model = self.task.build_model(condition)
                 self._planners[condition] = ExpertPlanner(model, self.task, condition)
             rng = expert_rng(seed) if self.params.jitter else None
+            mode = choose_mode(self.params.variants, self.task.name, seed, self.params.mode)
             if len(self._plans) > 8:
                 self._plans.clear()
-            self._plans[key] = self._planners[condition].plan(object_init, rng)
+            self._plans[key] = self._planners[condition].plan(object_init, rng, mode)
         return self._plans[key]
 
     def infer(self, request: PolicyRequest) -> PolicyReply:

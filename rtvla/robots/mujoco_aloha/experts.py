@@ -6,6 +6,9 @@ waypoints position and opening are linear and orientation is slerped. Every 50 H
 solved by damped-least-squares IK on the scene's own model, warm-started from the previous
 step. A seeded generator jitters waypoint times and positions slightly so demonstrations
 differ even for the same object pose.
+
+An optional mode (see modes.py) picks one of two multimodal variants of a task's plan; with
+no mode the plan is today's unimodal expert, draw for draw.
 """
 
 from __future__ import annotations
@@ -21,6 +24,11 @@ from rtvla.robots.mujoco_aloha.scene import START_ARM_POSE
 from rtvla.robots.mujoco_aloha.tasks import TaskDef
 
 CONTROL_HZ = 50.0
+# Transfer-cube handover height (meeting point z): the default, and the two modes' heights.
+HANDOVER_Z = 0.25
+HANDOVER_Z_MODES = (0.20, 0.32)
+# Insertion: how long the second arm waits at its start pose in the "which arm first" modes.
+INSERTION_LAG_S = 1.0
 LEFT_BASE = np.array([-0.469, 0.5])  # the arms' bases in the world (xy)
 RIGHT_BASE = np.array([0.469, 0.5])
 
@@ -124,12 +132,15 @@ class ExpertPlanner:
         self.ik = (ArmIK(model, "left"), ArmIK(model, "right"))
         self.start = [ik.forward(START_ARM_POSE[8 * i : 8 * i + 6]) for i, ik in enumerate(self.ik)]
 
-    def plan(self, object_init: np.ndarray, rng: np.random.Generator | None) -> ExpertPlan:
+    def plan(
+        self, object_init: np.ndarray, rng: np.random.Generator | None, mode: int | None = None
+    ) -> ExpertPlan:
+        """The plan for these object poses; `mode` picks a multimodal variant (None: default)."""
         jitter = _Jitter(rng)
         if self.task.name == "transfer_cube":
-            left, right = self._transfer_cube(object_init, jitter)
+            left, right = self._transfer_cube(object_init, jitter, mode)
         elif self.task.name == "insertion":
-            left, right = self._insertion(object_init, jitter)
+            left, right = self._insertion(object_init, jitter, mode)
         else:
             raise ValueError(f"no scripted expert for task {self.task.name!r}")
         return self._solve(ArmPath(left), ArmPath(right))
@@ -140,7 +151,9 @@ class ExpertPlanner:
         pos, rot = self.start[arm]
         return Waypoint(0.0, pos, rot, 0.0)
 
-    def _transfer_cube(self, objects: np.ndarray, j: _Jitter) -> tuple[list, list]:
+    def _transfer_cube(
+        self, objects: np.ndarray, j: _Jitter, mode: int | None = None
+    ) -> tuple[list, list]:
         half = (self.condition.half_size or (0.02, 0.02, 0.02))[2]
         cube = np.array([objects[0, 0], objects[0, 1], half])
         pick_pitch = np.deg2rad(60)
@@ -149,7 +162,8 @@ class ExpertPlanner:
         # Grasp point height: fingertips (0.034 m beyond it) ~6 mm above the table.
         gp_z = max(half, 0.006 + 0.034 * np.sin(pick_pitch))
         grasp = np.array([cube[0], cube[1], gp_z]) + j.vec(0.002, 0.002, 0.0)
-        meet = np.array([0.0, 0.5, 0.25]) + j.vec(0.01, 0.01, 0.01)
+        meet_z = HANDOVER_Z if mode is None else HANDOVER_Z_MODES[mode]
+        meet = np.array([0.0, 0.5, meet_z]) + j.vec(0.01, 0.01, 0.01)
         held = np.array([0.0, 0.0, half - gp_z])  # cube centre relative to the grasp point
         handover = rot_zyx(0.0, 0.0, np.pi / 2)
         t = j.times([1.8, 2.6, 3.4, 4.0, 4.4, 5.2, 6.2, 7.2, 8.0], 0.05)
@@ -179,7 +193,9 @@ class ExpertPlanner:
         ]
         return left, right
 
-    def _insertion(self, objects: np.ndarray, j: _Jitter) -> tuple[list, list]:
+    def _insertion(
+        self, objects: np.ndarray, j: _Jitter, mode: int | None = None
+    ) -> tuple[list, list]:
         peg_z, socket_z = 0.01, 0.022  # rest heights of the object centres
         pitch = np.deg2rad(60)
         pick_r = rot_zyx(np.pi, pitch, 0.0)
@@ -214,7 +230,13 @@ class ExpertPlanner:
             Waypoint(t[4], left_meet + _v(-0.045, 0, 0), pick_l, 0.0),
             Waypoint(t[5], left_meet + _v(-0.045, 0, 0), pick_l, 0.0),
         ]
-        return left, right
+        if mode is None:
+            return left, right
+        # Mode 0: the left arm moves first; mode 1: the right arm does. The leader waits at
+        # its approach point (index 5, time t[3]) until the follower gets there.
+        if mode == 0:
+            return _lead(left, 5, INSERTION_LAG_S), _follow(right, INSERTION_LAG_S)
+        return _follow(left, INSERTION_LAG_S), _lead(right, 5, INSERTION_LAG_S)
 
     # --- IK ------------------------------------------------------------------------------
 
@@ -273,6 +295,21 @@ class ExpertPlanner:
                     best, best_cost = q, cost
             sols.append(best)
         return sols
+
+
+def _follow(wps: list[Waypoint], delay: float) -> list[Waypoint]:
+    """The arm that moves second: it holds its start pose for `delay`, then runs its plan."""
+    start = wps[0]
+    hold = Waypoint(delay, start.pos, start.rot, start.gripper)
+    return [start, hold] + [Waypoint(w.t + delay, w.pos, w.rot, w.gripper) for w in wps[1:]]
+
+
+def _lead(wps: list[Waypoint], wait_at: int, delay: float) -> list[Waypoint]:
+    """The arm that moves first: its plan up to waypoint `wait_at`, held there for `delay`,
+    then the rest shifted by `delay`."""
+    w = wps[wait_at]
+    head = [*wps[: wait_at + 1], Waypoint(w.t + delay, w.pos, w.rot, w.gripper)]
+    return head + [Waypoint(x.t + delay, x.pos, x.rot, x.gripper) for x in wps[wait_at + 1 :]]
 
 
 def expert_rng(seed: int) -> np.random.Generator:

@@ -19,6 +19,7 @@ from rtvla.core.types import Observation
 from rtvla.interfaces.robot import RobotContext
 from rtvla.robots.mujoco_aloha.driver import MujocoAlohaParams, MujocoAlohaRobot
 from rtvla.robots.mujoco_aloha.experts import CONTROL_HZ, ExpertPlanner, expert_rng
+from rtvla.robots.mujoco_aloha.modes import choose_mode
 from rtvla.robots.mujoco_aloha.scene import START_ACTION
 
 # A controller maps (episode time of the tick, observation) to a 14-D action.
@@ -41,13 +42,26 @@ class Episode:
 
 
 class ExpertController:
-    """The scripted expert for the episode the robot is in (plans on first use)."""
+    """The scripted expert for the episode the robot is in (plans on first use).
 
-    def __init__(self, robot: MujocoAlohaRobot, jitter: bool = True) -> None:
+    `variants` "multimodal" draws a mode per episode from its seed (`mode` forces one);
+    `self.mode` is the current episode's (None for the default expert)."""
+
+    def __init__(
+        self,
+        robot: MujocoAlohaRobot,
+        jitter: bool = True,
+        variants: str = "default",
+        mode: int | None = None,
+    ) -> None:
         self.robot = robot
         self.jitter = jitter
+        self.variants = variants
+        self.forced_mode = mode
+        choose_mode(variants, robot.task.name, 0, mode)  # bad settings fail here, not mid-run
         self._planners: dict[str, ExpertPlanner] = {}
         self.plan = None
+        self.mode: int | None = None
 
     def start_episode(self) -> None:
         robot = self.robot
@@ -55,7 +69,8 @@ class ExpertController:
         if cond not in self._planners:
             self._planners[cond] = ExpertPlanner(robot.core.model, robot.task, cond)
         rng = expert_rng(robot.seed) if self.jitter else None
-        self.plan = self._planners[cond].plan(robot.core.object_init, rng)
+        self.mode = choose_mode(self.variants, robot.task.name, robot.seed, self.forced_mode)
+        self.plan = self._planners[cond].plan(robot.core.object_init, rng, self.mode)
 
     @property
     def duration(self) -> float:
