@@ -7,7 +7,9 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from rtvla.evaluation.fk import DEFAULT_SCENE
+from rtvla.evaluation.integration_error import IntegrationConfig
 from rtvla.evaluation.metrics import ALOHA, ActionLayout
+from rtvla.evaluation.mode_coverage import ModeCoverageConfig
 
 
 class Strict(BaseModel):
@@ -80,6 +82,8 @@ class OfflineConfig(Strict):
     reference: str | None = Field(None, description="label ratios refer to (default: first)")
     velocity_field: VelocityFieldConfig = Field(default_factory=VelocityFieldConfig)
     spread: SpreadConfig = Field(default_factory=SpreadConfig)
+    integration: IntegrationConfig = Field(default_factory=IntegrationConfig)
+    modes: ModeCoverageConfig = Field(default_factory=ModeCoverageConfig)
     fk: FKConfig | None = Field(default_factory=FKConfig, description="null: no TCP metrics")
     layout: LayoutConfig = Field(default_factory=LayoutConfig)
     seed: int = Field(0, ge=0, description="noise seed; every sampler gets the same noise")

@@ -8,6 +8,9 @@ frame, so load drift on a shared machine hits each alike. Inference time is the 
 `FlowPolicy.infer`, mean and median over all calls but each sampler's first.
 
 The velocity-field analysis runs N-NFE Euler on a subset of the same frames and records v_k.
+Optional analyses on subsets of the frames, several noise draws each: the integration error
+of every sampler against the model's own Euler-100 solution from the same noise
+(integration_error.py) and, on multimodal demonstrations, mode coverage (mode_coverage.py).
 """
 
 from __future__ import annotations
@@ -30,7 +33,15 @@ from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.evaluation import velocity_field
 from rtvla.evaluation.config import OfflineConfig
 from rtvla.evaluation.fk import AlohaFK
+from rtvla.evaluation.integration_error import (
+    IntegrationAccumulator,
+    LocalGridParams,
+    LocalVelocityGrid,
+    format_integration,
+    integration_seed,
+)
 from rtvla.evaluation.metrics import gripper_metrics, joint_metrics, tcp_metrics
+from rtvla.evaluation.mode_coverage import ModeCoverage, ModePool, coverage_seed, format_coverage
 from rtvla.evaluation.spread import SpreadAccumulator, format_spread, spread_seed
 from rtvla.interfaces.policy import PolicySpec
 from rtvla.model.checkpoint import load_checkpoint
@@ -189,6 +200,101 @@ class OfflineEvaluator:
         if c.spread.enabled:
             self.spread = SpreadAccumulator(self.layout.arm_joints)
             self.spread_windows = evenly(len(self.windows), c.spread.windows)
+        self._setup_integration(params, spec)
+        self._setup_coverage()
+
+    def _setup_integration(self, params: FlowParams, spec: PolicySpec) -> None:
+        """The reference (and check) Euler solvers and the local-velocity ablation rows."""
+        c = self.config.integration
+        self.integration: IntegrationAccumulator | None = None
+        self.int_windows: set[int] = set()
+        if not c.enabled:
+            return
+        ref_label = f"euler{c.reference_steps}"
+        self.int_reference = FlowPolicy(
+            params, spec, build_sampler("euler", {"steps": c.reference_steps})
+        )
+        self.extra_policies: dict[str, FlowPolicy] = {}
+        if c.check_steps is not None:
+            check = build_sampler("euler", {"steps": c.check_steps})
+            self.extra_policies[f"euler{c.check_steps} (check)"] = FlowPolicy(params, spec, check)
+        if c.local_ablation:
+            for s in self.config.samplers:
+                if s.name == "two_stage":
+                    grid = LocalVelocityGrid(
+                        LocalGridParams(
+                            tau=s.params.get("tau", 0.3), clip=s.params.get("clip", 20.0)
+                        )
+                    )
+                    label = f"{s.display} local-v"
+                    self.extra_policies[label] = FlowPolicy(params, spec, grid)
+        scale = self.int_reference.normalizer.action_std.numpy().astype(np.float64)
+        self.integration = IntegrationAccumulator(scale, ref_label)
+        self.int_windows = evenly(len(self.windows), c.windows)
+
+    def _setup_coverage(self) -> None:
+        """Every episode's mode (from its metadata) and its states and actions, as the pool
+        each frame's per-mode reference chunks come from."""
+        c = self.config.modes
+        self.coverage: ModeCoverage | None = None
+        self.cov_windows: set[int] = set()
+        if not c.enabled:
+            return
+        dataset = self.source.dataset
+        episodes = {}
+        self.episode_modes: dict[int, int] = {}
+        for i in dataset.episode_indices:
+            mode = dataset.episode_meta(int(i)).get(c.column)
+            if mode is None:
+                raise ValueError(
+                    f"modes.enabled needs a per-episode {c.column!r} metadata column; episode "
+                    f"{i} of {self.config.dataset} has none (collect with "
+                    f"configs/collect_multimodal_*.yaml)"
+                )
+            data = self.source.episode(int(i))
+            states = np.asarray(data[STATE], dtype=np.float64).reshape(len(data[STATE]), -1)
+            actions = np.asarray(data[ACTION], dtype=np.float64).reshape(len(data[ACTION]), -1)
+            episodes[int(i)] = (int(mode), states, actions)
+            self.episode_modes[int(i)] = int(mode)
+        pool = ModePool(episodes, self.model_config.horizon)
+        self.coverage = ModeCoverage(pool, c.min_gap, c.between)
+        self.cov_windows = evenly(len(self.windows), c.windows)
+
+    def _analysis_policies(self) -> dict[str, FlowPolicy]:
+        return {**self.policies, **getattr(self, "extra_policies", {})}
+
+    def _draws(self, policy: FlowPolicy, request: PolicyRequest, seeds: list[int]) -> np.ndarray:
+        return np.stack(
+            [
+                np.asarray(policy.infer(replace(request, noise_seed=s)).actions, dtype=np.float64)
+                for s in seeds
+            ]
+        )
+
+    def add_integration(self, request: PolicyRequest, window: int) -> None:
+        assert self.integration is not None
+        c = self.config.integration
+        seeds = [integration_seed(self.config.seed, window, j) for j in range(c.draws)]
+        reference = self._draws(self.int_reference, request, seeds)
+        chunks = {
+            label: self._draws(policy, request, seeds)
+            for label, policy in self._analysis_policies().items()
+        }
+        self.integration.add(window, chunks, reference)
+
+    def add_coverage(self, request: PolicyRequest, episode: int, window: int) -> None:
+        assert self.coverage is not None
+        refs = self.coverage.frame(np.asarray(request.state, dtype=np.float64), episode)
+        if refs is None:
+            return
+        c = self.config.modes
+        seeds = [coverage_seed(self.config.seed, window, j) for j in range(c.draws)]
+        mode = self.episode_modes[episode]
+        for label, policy in self.policies.items():
+            self.coverage.add(label, self._draws(policy, request, seeds), refs, mode)
+        for label, policy in getattr(self, "extra_policies", {}).items():
+            if "(check)" not in label:  # the reference check is no sampler to compare
+                self.coverage.add(label, self._draws(policy, request, seeds), refs, mode)
 
     def run(self) -> OfflineResult:
         c = self.config
@@ -227,6 +333,10 @@ class OfflineEvaluator:
                     self.vf_policy.infer(request)
                 if w in self.spread_windows:
                     self.add_spread(request, ref, w)
+                if w in self.int_windows:
+                    self.add_integration(request, w)
+                if w in self.cov_windows:
+                    self.add_coverage(request, ep, w)
                 bar.update(1)
         bar.close()
         report = self.report(preds, refs, times, nfe)
@@ -299,6 +409,10 @@ class OfflineEvaluator:
             report["velocity_field"] = velocity_field.summarize(self.recorder.calls)
         if self.spread is not None:
             report["spread"] = self.spread.summarize(self.config.spread.draws)
+        if self.integration is not None:
+            report["integration"] = self.integration.summarize(self.config.integration.draws)
+        if self.coverage is not None:
+            report["mode_coverage"] = self.coverage.summarize(self.config.modes.draws)
         return report
 
     def write(self, report: dict[str, Any]) -> OfflineResult:
@@ -402,4 +516,8 @@ def format_table(report: dict[str, Any]) -> str:
             lines.append(f"  {i + 1:<3d} {vf['r_mean'][i]:8.4f} +- {vf['r_std'][i]:.4f}   {theta}")
     if report.get("spread"):
         lines += ["", *format_spread(report["spread"])]
+    if report.get("integration"):
+        lines += ["", *format_integration(report["integration"])]
+    if report.get("mode_coverage"):
+        lines += ["", *format_coverage(report["mode_coverage"])]
     return "\n".join(lines)
