@@ -35,6 +35,11 @@ NOT_RUN = {
     ),
     "rtvla eval configs/methods/eval_table.yaml --no-figures": "the methods evaluation (long)",
     "python benchmarks/methods_table.py runs/eval/methods_table": "reads that evaluation's output",
+    "rtvla train configs/train_multimodal_insertion.yaml": "training (minutes)",
+    "rtvla offline configs/offline_multimodal_insertion.yaml": (
+        "needs the multimodal checkpoint (tests/test_offline_multimodal.py runs the analyses)"
+    ),
+    "python benchmarks/two_stage_multimodal.py": "a benchmark that collects and trains",
 }
 FAST = {
     "rtvla run configs/demo_kinematic.yaml",
@@ -44,6 +49,9 @@ FAST = {
     "rtvla plugins",
     "rtvla collect configs/collect_transfer_cube.yaml --episodes 100 --dry-run",
     "rtvla collect configs/collect_default.yaml --episodes 300 --out data/transfer_cube_default",
+    "rtvla collect configs/collect_multimodal_insertion.yaml --episodes 100 --dry-run",
+    "rtvla collect configs/collect_multimodal_insertion.yaml --episodes 200 "
+    "--out data/insertion_multimodal",
 }
 # method runs (their success is the methods table's business): they run, without errors
 METHOD_RUNS = {

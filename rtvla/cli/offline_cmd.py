@@ -15,8 +15,9 @@ def add_parser(sub) -> None:
         "offline",
         help="offline action error per sampler on held-out demonstrations",
         description="Joint MAE/RMSE/P95/max, gripper MAE, TCP errors and inference time per "
-        "sampler, and the velocity-field analysis of Euler sampling; writes a JSON file and a "
-        "PNG plot to out_dir.",
+        "sampler, and the velocity-field analysis of Euler sampling; optionally (config blocks "
+        "integration, modes) each sampler's error against the model's own Euler-100 solution "
+        "and mode coverage on multimodal data; writes a JSON file and a PNG plot to out_dir.",
     )
     add_config_args(p, "offline config (see configs/offline_transfer_cube.yaml)", "windows=64")
     p.add_argument("--checkpoint", metavar="CKPT", help="override checkpoint")

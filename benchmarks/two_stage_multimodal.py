@@ -1,0 +1,199 @@
+"""The two-stage 2-NFE sampler where its premise can hold: multimodal demonstrations (issue 14).
+
+Collects multimodal scripted-expert insertion demonstrations (which arm moves first, drawn per
+episode; configs/collect_multimodal_insertion.yaml, state + object poses, no cameras), trains
+two models on the same episodes with the same seed, steps and optimizer from
+configs/train_multimodal_insertion.yaml, one with the report's two-stage objective and one with
+plain flow matching, and evaluates each with `rtvla offline`'s evaluator on the held-out
+episodes: integration error against the model's own Euler-100 solution from the same noise
+(Euler-200 as a check, the two-stage grid with the plain local velocity as the shortcut's
+ablation) and mode coverage. It prints the issue's ratios:
+
+    two-stage integration error / Euler-2's          <= 0.5
+    two-stage mode coverage vs Euler-10's            within 10%, Euler-2's measurably short
+
+and the shortcut term's share of the two-stage loss over training (lambda x shortcut loss /
+(first-stage loss + lambda x shortcut loss), per quarter of the run).
+
+    python benchmarks/two_stage_multimodal.py --episodes 40 --steps 1000      # ~10 min, 2 cores
+    python benchmarks/two_stage_multimodal.py --finetune-steps 1000   # + fine-tuned from FM
+
+Everything lands in --out; a rerun with the same arguments reuses the dataset and checkpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+import yaml
+
+from rtvla.evaluation.config import OfflineConfig
+from rtvla.evaluation.offline import OfflineEvaluator, format_table, json_safe
+from rtvla.training.config import TrainConfig
+from rtvla.training.trainer import Trainer
+
+COLLECT = "configs/collect_multimodal_insertion.yaml"
+TRAIN = "configs/train_multimodal_insertion.yaml"
+OFFLINE = "configs/offline_multimodal_insertion.yaml"
+TARGET_IE = 0.5
+TARGET_COVERAGE = 0.10
+
+
+def collect(root: Path, episodes: int, seed: int) -> Path:
+    from rtvla.cli.main import main as cli_main
+    from rtvla.datasets import LeRobotDataset
+
+    if (root / "meta" / "info.json").exists():
+        ds = LeRobotDataset(root)
+        if ds.num_episodes == episodes:
+            print(f"dataset: reusing {root} ({ds.num_episodes} episodes)")
+            return root
+        raise SystemExit(f"{root} holds {ds.num_episodes} episodes, not {episodes}: remove it")
+    start = time.perf_counter()
+    args = ["collect", COLLECT, "--episodes", str(episodes), "--out", str(root)]
+    if cli_main([*args, "--seed", str(seed), "--no-progress"]) != 0:
+        raise SystemExit("collection failed")
+    print(f"dataset: {episodes} episodes in {time.perf_counter() - start:.0f} s -> {root}")
+    return root
+
+
+def train(
+    args: argparse.Namespace,
+    dataset: Path,
+    name: str,
+    objective: str,
+    steps: int,
+    init_from: Path | None = None,
+) -> Path:
+    out = args.out / name
+    if (out / "model.pt").exists():
+        print(f"{name}: reusing {out / 'model.pt'}")
+        return out / "model.pt"
+    raw = yaml.safe_load(Path(TRAIN).read_text())
+    raw.update(out_dir=str(out), steps=steps, seed=args.seed, progress=False)
+    raw["dataset"].update(root=str(dataset), val_episodes=args.val_episodes)
+    raw["objective"]["name"] = objective
+    if objective == "flow_matching":
+        raw["objective"]["params"] = {}
+    raw["validation"]["every"] = steps
+    raw["checkpoint_every"] = steps
+    if init_from is not None:
+        raw["init_from"] = str(init_from)
+        raw["optimizer"].update(lr=1e-4, end_lr=1e-5, warmup_steps=50)
+    start = time.perf_counter()
+    result = Trainer(TrainConfig.model_validate(raw)).run()
+    wall = time.perf_counter() - start
+    print(f"{name}: {objective}, {steps} steps in {wall:.0f} s ({steps / wall:.1f} steps/s)")
+    return Path(result.checkpoint)
+
+
+def shortcut_share(run_dir: Path, weight: float = 0.1) -> list[float]:
+    """lambda x shortcut / (first stage + lambda x shortcut), per quarter of the run's
+    logged two-stage steps."""
+    rows = []
+    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        if "loss_shortcut" in r and "loss_first_stage" in r:
+            rows.append((r["loss_first_stage"], r["loss_shortcut"]))
+    if not rows:
+        return []
+    quarters = [rows[i * len(rows) // 4 : (i + 1) * len(rows) // 4] for i in range(4)]
+    return [
+        sum(weight * s for _, s in q) / sum(f + weight * s for f, s in q) for q in quarters if q
+    ]
+
+
+def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, name: str) -> dict:
+    raw = yaml.safe_load(Path(OFFLINE).read_text())
+    raw.update(
+        name=name,
+        checkpoint=str(ckpt),
+        dataset=str(dataset),
+        windows=args.windows,
+        out_dir=str(args.out / f"offline_{name}"),
+        progress=False,
+        torch_threads=1,
+    )
+    raw["velocity_field"]["windows"] = min(16, args.windows)
+    raw["integration"].update(windows=args.ie_windows, draws=args.draws)
+    raw["modes"].update(windows=args.mode_windows, draws=args.mode_draws)
+    result = OfflineEvaluator(OfflineConfig.model_validate(raw)).run()
+    print(format_table(result.report))
+    return result.report
+
+
+def summary(reports: dict[str, dict], shares: dict[str, list[float]]) -> str:
+    lines = ["", "=== two-stage on multimodal insertion: the issue's ratios ==="]
+    for name, rep in reports.items():
+        ie = rep["integration"]["samplers"]
+        cov = rep["mode_coverage"]["samplers"]
+        ts, e2 = ie["two_stage"]["mean"], ie["euler2"]["mean"]
+        ratio = ts / e2 if e2 else float("nan")
+        met = "met" if ratio <= TARGET_IE else "missed"
+        lines.append(
+            f"{name}: integration error vs Euler-100: two-stage {ts:.5f}, local-v ablation "
+            f"{ie['two_stage local-v']['mean']:.5f}, Euler-2 {e2:.5f}, uniform-2 "
+            f"{ie['uniform2']['mean']:.5f}, Euler-10 {ie['euler10']['mean']:.5f}, Euler-200 "
+            f"check {ie['euler200 (check)']['mean']:.5f}; two-stage / Euler-2 {ratio:.3f} "
+            f"(<= {TARGET_IE}: {met})"
+        )
+        c10, cts, c2 = (cov[k]["covered"] for k in ("euler10", "two_stage", "euler2"))
+        within = abs(cts - c10) <= TARGET_COVERAGE * max(c10, 1e-9)
+        lines.append(
+            f"{name}: mode coverage (frames whose draws hit both modes, "
+            f"{rep['mode_coverage']['frames']} frames): Euler-10 {c10:.3f}, two-stage {cts:.3f} "
+            f"({'within' if within else 'not within'} 10%), Euler-2 {c2:.3f} "
+            f"({'short' if c2 < c10 * (1 - TARGET_COVERAGE) else 'not short'} of Euler-10), "
+            f"local-v {cov['two_stage local-v']['covered']:.3f}"
+        )
+        if shares.get(name):
+            q = ", ".join(f"{s:.2e}" for s in shares[name])
+            lines.append(f"{name}: shortcut share of the two-stage loss by quarter: {q}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("runs/two_stage_multimodal"))
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--val-episodes", type=int, default=6)
+    p.add_argument("--steps", type=int, default=1000, help="training steps per model")
+    p.add_argument("--finetune-steps", type=int, default=0, help="also fine-tune from the FM model")
+    p.add_argument("--windows", type=int, default=64, help="frames of the main table")
+    p.add_argument("--ie-windows", type=int, default=24)
+    p.add_argument("--draws", type=int, default=2, help="noise draws per integration frame")
+    p.add_argument("--mode-windows", type=int, default=32)
+    p.add_argument("--mode-draws", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    start = time.perf_counter()
+    dataset = collect(args.out / "data", args.episodes, 10_000 + args.seed)
+    ckpts = {
+        "TS-scratch": train(args, dataset, "ts_scratch", "two_stage", args.steps),
+        "FM-scratch": train(args, dataset, "fm_scratch", "flow_matching", args.steps),
+    }
+    if args.finetune_steps:
+        base = ckpts["FM-scratch"]
+        k = args.finetune_steps
+        ckpts["TS-finetuned"] = train(args, dataset, "ts_finetune", "two_stage", k, base)
+        ckpts["FM-finetuned"] = train(args, dataset, "fm_finetune", "flow_matching", k, base)
+    shares = {name: shortcut_share(Path(c).parent) for name, c in ckpts.items()}
+    reports = {name: evaluate(args, dataset, c, name) for name, c in ckpts.items()}
+    (args.out / "reports.json").write_text(json.dumps(json_safe(reports), indent=2) + "\n")
+    print(summary(reports, shares))
+    print(
+        f"\n{args.episodes} episodes ({args.val_episodes} held out), {args.steps} steps per "
+        f"model (fine-tune {args.finetune_steps}), seed {args.seed}; "
+        f"{time.perf_counter() - start:.0f} s wall"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
