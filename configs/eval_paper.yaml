@@ -1,7 +1,7 @@
 # The report's comparison (sec. 6.1.3, Tables 3, 4, 5/7) adapted to the MuJoCo ALOHA sim:
 # all eight methods, the three transfer-cube conditions, 10 paired trials each (seeds
 # 1000.., held-out scenes), the report's latencies (driver latency chain = its Table 1; model
-# 61.6 +- 6.2 ms at 10 NFE, 36.8 ms at Legato's 5 NFE; RTC's guided steps 107.1 ms, the cost
+# 61.6 +- 6.2 ms at 10 NFE, 36.8 ms at Legato's 5 NFE; RTC's guided steps 123.4 ms, the cost
 # configs/methods/rtc.yaml states), virtual time. Method parameters, rates and checkpoints are
 # those of configs/methods/*.yaml; temporal ensembling infers back to back, sync too.
 #   rtvla eval configs/eval_paper.yaml                      # the full table, prints wall time
@@ -66,7 +66,7 @@ methods:
     strategy: {name: rtc, params: {schedule: exp, beta: 5.0, guidance: vjp}}
     sampler: {name: euler, params: {steps: 10}}
     rates: {inference_hz: 3}
-    model_latency: {kind: normal, ms: 107.1, std_ms: 10.8}  # guided steps: + one VJP each
+    model_latency: {kind: normal, ms: 123.4, std_ms: 12.4}  # guided steps: + one VJP each
   - label: training_time_rtc
     paper: training_time_rtc
     strategy: {name: training_time_rtc}

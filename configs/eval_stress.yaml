@@ -61,7 +61,7 @@ methods:
     strategy: {name: rtc, params: {schedule: exp, beta: 5.0, guidance: vjp}}
     sampler: {name: euler, params: {steps: 10}}
     rates: {inference_hz: 3}
-    model_latency: {kind: normal, ms: 107.1, std_ms: 10.8}  # guided steps: + one VJP each
+    model_latency: {kind: normal, ms: 123.4, std_ms: 12.4}  # guided steps: + one VJP each
   - label: training_time_rtc
     paper: training_time_rtc
     strategy: {name: training_time_rtc}
