@@ -40,6 +40,18 @@ NOT_RUN = {
         "needs the multimodal checkpoint (tests/test_offline_multimodal.py runs the analyses)"
     ),
     "python benchmarks/two_stage_multimodal.py": "a benchmark that collects and trains",
+    # the evaluation section (tests/test_eval_harness.py runs tiny evals end to end)
+    "rtvla eval configs/eval_paper.yaml": "the full comparison (270 trials, ~10 min)",
+    "rtvla eval configs/eval_paper.yaml --set trials=1": "27 trials (test_eval_harness: tiny)",
+    "rtvla eval configs/eval_paper.yaml --out runs/eval/eval_paper_timing --no-figures": (
+        "the full comparison (270 trials, ~10 min)"
+    ),
+    "rtvla eval configs/eval_stress.yaml": "270 trials (~10 min)",
+    "rtvla eval CONFIG --backend ray --ray-address HOST:6379": (
+        "needs a Ray cluster (test_eval_harness starts a local one, slow)"
+    ),
+    "rtvla report RUN_DIR": "needs a run directory (tests/test_report.py)",
+    "rtvla calibrate configs/calibrate.yaml": "minutes (tests/test_calibration.py, slow)",
 }
 FAST = {
     "rtvla run configs/demo_kinematic.yaml",
