@@ -143,11 +143,16 @@ def summary(reports: dict[str, dict], shares: dict[str, list[float]]) -> str:
             f"(<= {TARGET_IE}: {met})"
         )
         c10, cts, c2 = (cov[k]["covered"] for k in ("euler10", "two_stage", "euler2"))
-        within = abs(cts - c10) <= TARGET_COVERAGE * max(c10, 1e-9)
+        within = abs(cts - c10) <= TARGET_COVERAGE * c10 if c10 > 0 else None
+        verdict = {True: "within 10%", False: "not within 10%", None: "n/a: Euler-10 covers none"}
+        on = {k: cov[k]["on_mode"] for k in ("euler10", "two_stage", "euler2")}
+        lines.append(
+            f"{name}: on-mode share of draws: " + ", ".join(f"{k} {v:.3f}" for k, v in on.items())
+        )
         lines.append(
             f"{name}: mode coverage (frames whose draws hit both modes, "
             f"{rep['mode_coverage']['frames']} frames): Euler-10 {c10:.3f}, two-stage {cts:.3f} "
-            f"({'within' if within else 'not within'} 10%), Euler-2 {c2:.3f} "
+            f"({verdict[within]}), Euler-2 {c2:.3f} "
             f"({'short' if c2 < c10 * (1 - TARGET_COVERAGE) else 'not short'} of Euler-10), "
             f"local-v {cov['two_stage local-v']['covered']:.3f}"
         )
