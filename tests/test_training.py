@@ -258,3 +258,17 @@ def test_train_then_run_the_checkpoint_with_the_shipped_configs(tmp_path, capsys
     text = capsys.readouterr().out
     assert code == 0, text
     assert "policy flow" in text and "errors 0" in text
+
+
+def test_validation_samplers_of_one_plugin_get_distinct_metric_labels():
+    from rtvla.config.models import PluginRef
+    from rtvla.training.trainer import sampler_labels
+
+    refs = [
+        PluginRef(name="euler", params={"steps": 5}),
+        PluginRef(name="euler", params={"steps": 10}),
+        PluginRef(name="two_stage"),
+    ]
+    assert list(sampler_labels(refs)) == ["euler_steps5", "euler_steps10", "two_stage"]
+    with pytest.raises(ValueError, match="twice"):
+        sampler_labels([PluginRef(name="euler"), PluginRef(name="euler")])

@@ -15,6 +15,7 @@ import structlog
 import torch
 from tqdm import tqdm
 
+from rtvla.config.models import PluginRef
 from rtvla.interfaces.base import validate_params
 from rtvla.interfaces.objective import Objective
 from rtvla.model.checkpoint import (
@@ -119,6 +120,21 @@ def run_differences(saved: dict[str, Any], config: TrainConfig) -> list[str]:
     return diffs
 
 
+def sampler_labels(refs: list[PluginRef]) -> dict[str, PluginRef]:
+    """Metric labels for validation samplers: the plugin name, with its params where the same
+    plugin is listed twice (Euler-5 and Euler-10 would otherwise overwrite each other)."""
+    names = [ref.name for ref in refs]
+    labels = {}
+    for ref in refs:
+        label = ref.name
+        if names.count(ref.name) > 1:
+            label += "".join(f"_{k}{v}" for k, v in sorted((ref.params or {}).items()))
+        if label in labels:
+            raise ValueError(f"validation.samplers lists {label!r} twice")
+        labels[label] = ref
+    return labels
+
+
 class Trainer:
     """One training run. `resume` continues a checkpoint exactly: it refuses a training config
     or data that would change the run, unless `fine_tune` (deliberate fine-tuning: new data
@@ -152,7 +168,8 @@ class Trainer:
         self.source = source if source is not None else build_source(c)
         self.objective = build_objective(c)
         self.val_samplers = {
-            ref.name: build_sampler(ref.name, ref.params) for ref in c.validation.samplers
+            label: build_sampler(ref.name, ref.params)
+            for label, ref in sampler_labels(c.validation.samplers).items()
         }
         indices = episode_indices(self.source)
         train_eps, val_eps = split_episodes(
