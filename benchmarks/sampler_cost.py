@@ -61,20 +61,29 @@ def random_checkpoint(path: Path, config: FlowModelConfig, seed: int) -> Path:
     return save_checkpoint(path, Checkpoint(config, norm, model.state_dict()))
 
 
-def make_request(config: FlowModelConfig, size: int, hooks: dict | None = None) -> PolicyRequest:
-    """A request; with `hooks`, an RTC-shaped plan (prefix Y, d = 4, s = 10) that uses them."""
+def make_request(
+    config: FlowModelConfig, size: int, hooks: dict | None = None, needs: frozenset = frozenset()
+) -> PolicyRequest:
+    """A request; with `hooks`, an RTC-shaped plan (prefix Y, d = 4, s = 10) that uses them.
+    A checkpoint whose state input includes the object pose (`needs` has extra:object_poses)
+    gets the joint state and the pose separately, as the robot sends them."""
     rng = np.random.default_rng(0)
+    state_dim, extras = config.state_dim, {}
+    if "extra:object_poses" in needs:
+        state_dim = config.action_dim
+        extras = {"object_poses": rng.normal(0, 0.1, (1, config.state_dim - state_dim))}
     plan = RequestPlan(delay=0, horizon=config.horizon)
     if hooks is not None:
         prefix = rng.normal(0, 0.3, (config.horizon, config.action_dim))
         plan = RequestPlan(delay=4, horizon=10, prefix=prefix, extra={"sampler_hooks": hooks})
     return PolicyRequest(
         request_id=0,
-        state=rng.normal(0, 0.3, config.state_dim),
+        state=rng.normal(0, 0.3, state_dim),
         images={c: rng.integers(0, 255, (size, size, 3), dtype=np.uint8) for c in config.cameras},
         prompt="pick up the cube and hand it over",
         plan=plan,
         noise_seed=1,
+        extras=extras,
     )
 
 
@@ -113,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
             "flow", {"checkpoint": str(path), "device": args.device}, "euler", {"steps": 10}, spec
         )
     samplers = {label: build_sampler(name, params) for label, name, params, _ in SAMPLERS}
-    requests = {label: make_request(config, 224, hooks) for label, _, _, hooks in SAMPLERS}
+    needs = backend.required_inputs
+    requests = {label: make_request(config, 224, hooks, needs) for label, _, _, hooks in SAMPLERS}
     times: dict[str, list[float]] = {label: [] for label in samplers}
     cond: list[float] = []
     order = np.random.default_rng(0)
