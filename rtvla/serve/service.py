@@ -23,7 +23,7 @@ from rtvla.serve.batcher import Batcher
 from rtvla.serve.config import ServeConfig
 from rtvla.serve.engine import Engine
 from rtvla.serve.requests import BadRequest, InputSpec, parse_observation
-from rtvla.wire import protocol
+from rtvla.wire import codec, protocol
 from rtvla.wire.protocol import RTVLA_KEY
 
 
@@ -167,23 +167,32 @@ class PolicyService:
     ) -> tuple[protocol.Framing, Any, dict]:
         """(framing, client request id, reply message) for one decoded request.
 
-        Raises `BadRequest` (with the framing and request id attached) for a request the
-        server refuses.
+        Raises `BadRequest` for a request the server refuses; whatever it raises carries the
+        request's framing and id (`exc.framing`, `exc.request_id`) for the error reply.
         """
         framing, client_id, obs = protocol.split_request(message)
-        server_id = next(self._server_ids)
-        start = time.perf_counter()
         try:
-            parsed = parse_observation(obs, self.spec, server_id, seed=server_id)
-        except BadRequest as exc:
+            return await self._reply(conn, framing, client_id, obs, received, unpack_s)
+        except Exception as exc:  # the transport answers in the request's own framing
             exc.framing, exc.request_id = framing, client_id  # type: ignore[attr-defined]
             raise
+
+    async def _reply(
+        self,
+        conn: Connection,
+        framing: protocol.Framing,
+        client_id: Any,
+        obs: Any,
+        received: float,
+        unpack_s: float,
+    ) -> tuple[protocol.Framing, Any, dict]:
+        server_id = next(self._server_ids)
+        start = time.perf_counter()
+        parsed = parse_observation(obs, self.spec, server_id, seed=server_id)
         assert self.batcher is not None
         outcome, queue_s = await self.batcher.submit(conn.conn_id, parsed)
         if outcome.error is not None:
-            err = BadRequest(outcome.error)
-            err.framing, err.request_id = framing, client_id  # type: ignore[attr-defined]
-            raise err
+            raise BadRequest(outcome.error)
         t = outcome.timing
         infer_s = sum(t.values())
         validate_s = time.perf_counter() - start - queue_s - infer_s
@@ -218,3 +227,28 @@ class PolicyService:
         }
         conn.requests += 1
         return framing, client_id, protocol.wrap_reply(framing, client_id, server_id, reply)
+
+    async def answer_frame(
+        self, conn: Connection, data: bytes, received: float, start: float
+    ) -> tuple[protocol.Framing, bytes]:
+        """One websocket frame in, the reply frame out: decode, handle, encode (the time spent
+        packing is reported with the next reply, as openpi does). `start` is the
+        `perf_counter()` at receipt. Raises `BadRequest` like `handle`."""
+        try:
+            message = codec.unpackb(data)
+        except codec.WireError as exc:
+            raise BadRequest(str(exc)) from exc
+        unpack_s = time.perf_counter() - start
+        framing, _, reply = await self.handle(conn, message, received, unpack_s)
+        pack_start = time.perf_counter()
+        frame = codec.packb(reply)
+        conn.prev_pack_ms = (time.perf_counter() - pack_start) * 1e3
+        return framing, frame
+
+
+def error_frame(framing: str, request_id: Any, text: str) -> bytes | str:
+    """An error as the client's framing expects it: the envelope's binary error message, or
+    openpi's text frame."""
+    if framing == "envelope":
+        return codec.packb(protocol.error_message(request_id, text))
+    return f"error: {text}"

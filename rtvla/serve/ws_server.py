@@ -19,7 +19,7 @@ import structlog
 from aiohttp import WSCloseCode, WSMsgType, web
 
 from rtvla.serve.requests import BadRequest
-from rtvla.serve.service import Connection, PolicyService
+from rtvla.serve.service import Connection, PolicyService, error_frame
 from rtvla.wire import codec, protocol
 
 log = structlog.get_logger("rtvla.serve.ws")
@@ -41,10 +41,8 @@ class _Socket(web.WebSocketResponse):
 
 
 async def _send_error(ws: web.WebSocketResponse, framing: str, request_id, text: str) -> None:
-    if framing == "envelope":
-        await ws.send_bytes(codec.packb(protocol.error_message(request_id, text)))
-    else:
-        await ws.send_str(f"error: {text}")
+    frame = error_frame(framing, request_id, text)
+    await (ws.send_bytes(frame) if isinstance(frame, bytes) else ws.send_str(frame))
 
 
 class WsServer:
@@ -128,28 +126,19 @@ class WsServer:
             received = time.time()
             start = time.perf_counter()
             try:
-                try:
-                    message = codec.unpackb(msg.data)
-                except codec.WireError as exc:
-                    raise BadRequest(str(exc)) from exc
-                unpack_s = time.perf_counter() - start
-                framing, _, _ = protocol.split_request(message)
-                ws.framing = framing
-                framing, _, reply = await self.service.handle(conn, message, received, unpack_s)
-                pack_start = time.perf_counter()
-                data = codec.packb(reply)
-                conn.prev_pack_ms = (time.perf_counter() - pack_start) * 1e3
+                ws.framing, data = await self.service.answer_frame(conn, msg.data, received, start)
                 await ws.send_bytes(data)
                 conn.prev_total_ms = (time.perf_counter() - start) * 1e3
             except BadRequest as exc:
-                framing = getattr(exc, "framing", ws.framing)
-                await _send_error(ws, framing, getattr(exc, "request_id", None), str(exc))
+                ws.framing = getattr(exc, "framing", ws.framing)
+                await _send_error(ws, ws.framing, getattr(exc, "request_id", None), str(exc))
             except ConnectionError:
                 return
-            except Exception:
+            except Exception as exc:
                 tb = traceback.format_exc()
                 log.error("request failed", conn=conn.conn_id, error=tb)
                 with contextlib.suppress(Exception):
-                    await _send_error(ws, ws.framing, None, tb)
+                    ws.framing = getattr(exc, "framing", ws.framing)
+                    await _send_error(ws, ws.framing, getattr(exc, "request_id", None), tb)
                     await ws.close(code=WSCloseCode.INTERNAL_ERROR, message=b"internal error")
                 return

@@ -22,17 +22,14 @@ from websockets.exceptions import ConnectionClosed
 from websockets.frames import CloseCode
 
 from rtvla.serve.requests import BadRequest
-from rtvla.serve.service import Connection, PolicyService
+from rtvla.serve.service import Connection, PolicyService, error_frame
 from rtvla.wire import codec, protocol
 
 log = structlog.get_logger("rtvla.serve.ws")
 
 
 async def _send_error(ws: ServerConnection, framing: str, request_id, text: str) -> None:
-    if framing == "envelope":
-        await ws.send(codec.packb(protocol.error_message(request_id, text)))
-    else:
-        await ws.send(f"error: {text}")
+    await ws.send(error_frame(framing, request_id, text))
 
 
 class WebsocketsServer:
@@ -102,15 +99,7 @@ class WebsocketsServer:
                 await _send_error(ws, framing, None, "requests must be binary msgpack frames")
                 continue
             try:
-                try:
-                    message = codec.unpackb(frame)
-                except codec.WireError as exc:
-                    raise BadRequest(str(exc)) from exc
-                unpack_s = time.perf_counter() - start
-                framing, _, reply = await self.service.handle(conn, message, received, unpack_s)
-                pack_start = time.perf_counter()
-                data = codec.packb(reply)
-                conn.prev_pack_ms = (time.perf_counter() - pack_start) * 1e3
+                framing, data = await self.service.answer_frame(conn, frame, received, start)
                 await ws.send(data)
                 conn.prev_total_ms = (time.perf_counter() - start) * 1e3
             except BadRequest as exc:
@@ -120,10 +109,11 @@ class WebsocketsServer:
                 return
             except ConnectionError:
                 return
-            except Exception:
+            except Exception as exc:
                 tb = traceback.format_exc()
                 log.error("request failed", conn=conn.conn_id, error=tb)
                 with contextlib.suppress(Exception):
-                    await _send_error(ws, framing, None, tb)
+                    framing = getattr(exc, "framing", framing)
+                    await _send_error(ws, framing, getattr(exc, "request_id", None), tb)
                     await ws.close(CloseCode.INTERNAL_ERROR, "internal error")
                 return
