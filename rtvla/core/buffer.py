@@ -7,6 +7,8 @@ action the buffer would refuse, leaves the buffer exactly as it was.
 
 from __future__ import annotations
 
+import abc
+
 import numpy as np
 
 from rtvla.core.types import BufferedAction, Contribution
@@ -30,17 +32,17 @@ def checked_action(
     return value
 
 
-class BufferView:
+class BufferView(abc.ABC):
     """Read access to buffered actions (what strategies see)."""
 
     action_dim: int
     last_published_tick: int | None
 
-    def get(self, tick: int) -> BufferedAction | None:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def get(self, tick: int) -> BufferedAction | None: ...
 
-    def ticks(self) -> list[int]:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def ticks(self) -> list[int]: ...
 
     def last_tick(self) -> int | None:
         ticks = self.ticks()

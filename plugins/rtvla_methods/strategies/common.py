@@ -74,6 +74,15 @@ def model_horizon(ctx: PlanningContext) -> int:
     return ctx.strategy.model_horizon or ctx.strategy.horizon
 
 
+def delay_plan(ctx: PlanningContext, horizon: int | None) -> RequestPlan:
+    """The plan of a strategy that sends only d and s: d from the planning context, s the
+    configured execution horizon, else what the delay leaves of the chunk (at least 1)."""
+    h = model_horizon(ctx)
+    d = ctx.delay_in_actions()
+    s = horizon or max(1, h - d)
+    return RequestPlan(delay=d, horizon=min(s, h))
+
+
 def leading_valid(valid: np.ndarray) -> int:
     """How many of the first entries of `valid` are True in a row."""
     bad = np.flatnonzero(~np.asarray(valid, dtype=bool))

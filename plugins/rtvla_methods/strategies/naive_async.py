@@ -6,8 +6,9 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from rtvla.core.buffer import StagedWrites
-from rtvla.core.types import Chunk, Contribution, RequestPlan
+from rtvla.core.types import Chunk, RequestPlan
 from rtvla.interfaces.strategy import PlanningContext, Strategy
+from rtvla_methods.strategies.common import delay_plan, replace_from_ready
 
 
 class NaiveAsyncParams(BaseModel):
@@ -20,13 +21,7 @@ class NaiveAsyncStrategy(Strategy):
     Params = NaiveAsyncParams
 
     def plan(self, ctx: PlanningContext) -> RequestPlan:
-        h = self.ctx.model_horizon or self.ctx.horizon
-        d = ctx.delay_in_actions()
-        s = self.params.horizon or max(1, h - d)
-        return RequestPlan(delay=d, horizon=min(s, h))
+        return delay_plan(ctx, self.params.horizon)
 
     def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
-        staged.clear_from(chunk.ready_tick)
-        for j in range(chunk.ready_tick - chunk.start_tick, chunk.horizon):
-            provenance = (Contribution(chunk.chunk_id, j, 1.0),)
-            staged.put(chunk.predicted_tick(j), chunk.actions[j], provenance)
+        replace_from_ready(chunk, staged)

@@ -6,6 +6,7 @@ over like naive async (the new chunk replaces the buffer from its ready tick).""
 
 from __future__ import annotations
 
+import abc
 from typing import ClassVar
 
 from pydantic import BaseModel
@@ -31,8 +32,8 @@ class PrefixStrategy(Strategy):
         super().__init__(params, ctx)
         self.plans = PlanLog()
 
-    def hook_params(self) -> dict:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def hook_params(self) -> dict: ...
 
     def execution_horizon(self, h: int, d: int, valid_prefix: int) -> int:
         """s: the configured one, else what the prefix leaves uncovered (the mask's end

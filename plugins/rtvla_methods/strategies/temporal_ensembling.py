@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from rtvla.core.buffer import StagedWrites
 from rtvla.core.types import Chunk, Contribution, RequestPlan
 from rtvla.interfaces.strategy import PlanningContext, Strategy
-from rtvla_methods.strategies.common import model_horizon
+from rtvla_methods.strategies.common import delay_plan
 
 
 class TemporalEnsemblingParams(BaseModel):
@@ -42,10 +42,7 @@ class TemporalEnsemblingStrategy(Strategy):
     Params = TemporalEnsemblingParams
 
     def plan(self, ctx: PlanningContext) -> RequestPlan:
-        h = model_horizon(ctx)
-        d = ctx.delay_in_actions()
-        s = self.params.horizon or max(1, h - d)
-        return RequestPlan(delay=d, horizon=min(s, h))
+        return delay_plan(ctx, self.params.horizon)
 
     def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
         m = self.params.m

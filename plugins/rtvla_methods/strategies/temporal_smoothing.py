@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from rtvla.core.buffer import StagedWrites
 from rtvla.core.types import BufferedAction, Chunk, Contribution, RequestPlan
 from rtvla.interfaces.strategy import PlanningContext, Strategy
-from rtvla_methods.strategies.common import model_horizon
+from rtvla_methods.strategies.common import delay_plan
 
 
 class TemporalSmoothingParams(BaseModel):
@@ -53,10 +53,7 @@ class TemporalSmoothingStrategy(Strategy):
     Params = TemporalSmoothingParams
 
     def plan(self, ctx: PlanningContext) -> RequestPlan:
-        h = model_horizon(ctx)
-        d = ctx.delay_in_actions()
-        s = self.params.horizon or max(1, h - d)
-        return RequestPlan(delay=d, horizon=min(s, h))
+        return delay_plan(ctx, self.params.horizon)
 
     def merge(self, chunk: Chunk, staged: StagedWrites) -> None:
         r = chunk.ready_tick
