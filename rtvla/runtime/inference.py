@@ -288,13 +288,9 @@ class InferenceLoop:
         }
         try:
             plan = self.strategy.plan(ctx)
+            chunk_start = self._chunk_start(plan, ctx.start_tick)
         except Exception as exc:
             self._record(base, chunk=None, error=f"plan: {exc!r}")
-            raise
-        try:
-            chunk_start = self._chunk_start(plan, ctx.start_tick)
-        except ValueError as exc:
-            self._record(base, chunk=None, error=f"plan: {exc}")
             raise
         request = self._request(request_id, obs, plan, chunk_start)
         t_send = self.clock.now()
@@ -320,7 +316,9 @@ class InferenceLoop:
             log.warning("chunk rejected", request=request_id, reason=str(exc))
             self.strategy.on_chunk_rejected(request_id, str(exc))
             raise
-        return self._accept(base, request_id, obs, plan, ctx, model_actions, t_send, t_recv, timing)
+        return self._accept(
+            base, request_id, obs, plan, ctx, chunk_start, model_actions, t_send, t_recv, timing
+        )
 
     def _timing(self, result: RunnerResult, t_send: float, t_recv: float) -> dict:
         timing = result.reply.timing
@@ -333,10 +331,21 @@ class InferenceLoop:
             "T_transfer": result.transfer_s,
             "T_roundtrip": t_recv - t_send,
             "T_queue_executor": result.queue_s,
-            "_compute_s": result.compute_s,
         }
 
-    def _accept(self, base, request_id, obs, plan, ctx, model_actions, t_send, t_recv, timing):
+    def _accept(
+        self,
+        base: dict,
+        request_id: int,
+        obs: Observation,
+        plan: RequestPlan,
+        ctx: PlanningContext,
+        chunk_start: int,
+        model_actions: np.ndarray,
+        t_send: float,
+        t_recv: float,
+        timing: dict,
+    ) -> Chunk:
         actions, positions = resample(
             model_actions,
             self.action_period,
@@ -352,7 +361,7 @@ class InferenceLoop:
             request_id=request_id,
             obs_seq=obs.seq,
             obs_stamp=obs.stamp,
-            start_tick=self._chunk_start(plan, ctx.start_tick),
+            start_tick=chunk_start,
             obs_tick=ctx.start_tick,
             ready_tick=ready_tick,
             actions=actions,
@@ -361,7 +370,6 @@ class InferenceLoop:
             action_period=self.action_period,
             publish_period=self.grid.period,
         )
-        compute_s = timing.pop("_compute_s")
         placements: list[int | None] = [None] * chunk.horizon
         merge_error = None
         if ready_tick >= chunk.end_tick:
@@ -378,7 +386,7 @@ class InferenceLoop:
                     self.watchdog.fresh(t_recv)
             except Exception as exc:
                 merge_error = repr(exc)
-            self.estimator.observe(t_recv - t_send, compute_s)
+            self.estimator.observe(t_recv - t_send, timing["T_model"])
         self.stats.chunks_received += 1
         self.stats.inference_latency.append(t_recv - t_send)
         queue = max(0.0, self.grid.due(ready_tick) - t_recv)
