@@ -26,6 +26,8 @@ from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.publisher")
 
+Command = tuple[np.ndarray, tuple[Contribution, ...], bool]  # value, provenance, hold
+
 
 class Publisher:
     """Publishes tick k at t0 + k*h (never `sleep(h)`, so no drift) and records lateness.
@@ -52,7 +54,6 @@ class Publisher:
         self.clock = clock
         self.envelope = envelope
         self.watchdog = watchdog
-        self.health = OK
         self.grid = grid
         self.buffer = buffer
         self.history = history
@@ -71,7 +72,7 @@ class Publisher:
         this one's: the robot was reset)."""
         self.episode = episode
         self.last = None
-        self.health = OK
+        self.stats.health = OK
         if self.envelope is not None:
             self.envelope.reset()
         if self.watchdog is not None:
@@ -88,15 +89,14 @@ class Publisher:
             raise EpisodeStop(
                 "watchdog", f"no fresh chunk for {self.watchdog.config.stop_after_s} s"
             )
-        if state != self.health:
+        if state != self.stats.health:
             self.trace.event(f"watchdog_{'degraded' if state == DEGRADED else 'recovered'}")
             log.warning("watchdog", state=state)
-            self.health = state
             self.stats.health = state
 
-    def _command_for(self, tick: int) -> tuple[np.ndarray, tuple[Contribution, ...], bool] | None:
+    def _command_for(self, tick: int) -> Command | None:
         entry = self.buffer.take(tick)
-        if entry is not None and self.health != DEGRADED:
+        if entry is not None and self.stats.health != DEGRADED:
             return entry.value, entry.provenance, False
         if self.last is not None:
             value = self._strategy_hold(tick)
@@ -125,23 +125,24 @@ class Publisher:
         self.trace.event("error", source=f"strategy.{hook}", error=repr(exc))
         log.error("strategy hook failed", hook=hook, error=repr(exc))
 
+    def _limited(self, command: Command | None) -> tuple[Command | None, tuple[str, ...]]:
+        """The command as the safety envelope lets it out (None: nothing safe to send), and
+        why the envelope changed it."""
+        if command is None or self.envelope is None:
+            return command, ()
+        value, provenance, hold = command
+        verdict = self.envelope.apply(value)
+        for reason in verdict.reasons:
+            self.stats.count(f"clips_{reason}")
+        if verdict.value is None:
+            return None, verdict.reasons
+        if verdict.hold:
+            provenance, hold = (), True
+        return (verdict.value, provenance, hold), verdict.reasons
+
     def publish(self, tick: int) -> PublishedAction | None:
         self._check_watchdog()
-        command = self._command_for(tick)
-        clipped: tuple[str, ...] = ()
-        if command is not None and self.envelope is not None:
-            value, provenance, hold = command
-            verdict = self.envelope.apply(value)
-            if verdict.reasons:
-                for reason in verdict.reasons:
-                    self.stats.count(f"clips_{reason}")
-            if verdict.value is None:
-                command = None
-            else:
-                clipped = verdict.reasons
-                if verdict.hold:
-                    provenance, hold = (), True
-                command = (verdict.value, provenance, hold)
+        command, clipped = self._limited(self._command_for(tick))
         if command is None:
             self._note_no_command(tick)
             return None
