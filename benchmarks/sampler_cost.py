@@ -11,11 +11,25 @@ virtual time must be scaled.
 
     python benchmarks/sampler_cost.py                       # default model, random weights
     python benchmarks/sampler_cost.py --checkpoint ckpt.pt --device cuda --calls 200
+
+At the report's scale (`--preset pi05`: pi0.5's shape, 3.35 B parameters, bf16, random
+weights; see pi05_shape.py), timed at the model level, eager and with the fixed-shape call
+captured as CUDA graphs and replayed (static_call.py):
+
+    python benchmarks/sampler_cost.py --preset pi05 --device cuda --cuda-graphs
+    python benchmarks/sampler_cost.py --preset pi05 --size tiny --calls 5   # same code, CPU
+
+T_cond against image tokens for rtvla's own flow model (issue 15: cameras x tokens per camera,
+swept over FlowModelConfig fields, fitted T_cond = a + b * tokens), beside the state-only model:
+
+    python benchmarks/sampler_cost.py --image-sweep
+    python benchmarks/sampler_cost.py --image-sweep --sweep cameras=1,3 --sweep image_size=64,96
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
@@ -33,6 +47,20 @@ from rtvla.model.normalize import Normalizer
 from rtvla.model.policy import FlowPolicyModel
 from rtvla.plugins.factory import build_policy, build_sampler
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the helper modules beside this one
+import pi05_shape
+from model_cost import CAMERA_NAMES, call_cost, cond_sweep, fit_line, parse_axis, sweep_configs
+from pi05_shape import SIZES
+from static_call import CudaGraphsUnavailable, Grid, require_cuda
+
+DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16, "fp32": torch.float32}
+# what --preset times: the report's two samplers, and Euler-2 (same NFE as two-stage) as a check
+PRESET_SAMPLERS = {
+    "euler10": ("euler", {"steps": 10}),
+    "two_stage": ("two_stage", {}),
+    "euler2": ("euler", {"steps": 2}),
+}
+DEFAULT_SWEEP = ["cameras=1,2,3", "image_size=32,64,96,128"]
 REPORT = {"T_cond": 12.06, "T_step": 4.95, "euler10": 61.557, "two_stage": 21.956, "ratio": 2.804}
 SAMPLERS = [
     ("euler N=1", "euler", {"steps": 1}, None),
@@ -92,7 +120,7 @@ def fit_linear(ns: list[int], ts: list[float]) -> tuple[float, float]:
     return float(intercept), float(slope)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--checkpoint", help="a trained checkpoint (default: random weights)")
     ap.add_argument(
@@ -101,14 +129,236 @@ def main(argv: list[str] | None = None) -> int:
         default="images",
         help="without --checkpoint: state-only or three 224x224 cameras",
     )
-    ap.add_argument("--calls", type=int, default=60, help="timed calls per sampler")
+    ap.add_argument("--calls", type=int, default=60, help="timed calls (rounds) per measurement")
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    ap.add_argument(
+        "--preset",
+        choices=["pi05"],
+        help="time a model of this shape at the model level (random weights) instead",
+    )
+    ap.add_argument("--size", choices=sorted(SIZES), default="full", help="with --preset")
+    ap.add_argument("--dtype", choices=sorted(DTYPES), default="bf16", help="with --preset")
+    ap.add_argument(
+        "--cuda-graphs",
+        action="store_true",
+        help="with --preset: also time the call captured as CUDA graphs (needs --device cuda)",
+    )
+    ap.add_argument(
+        "--image-sweep",
+        action="store_true",
+        help="T_cond of rtvla's flow model against image tokens, fitted by a line",
+    )
+    ap.add_argument(
+        "--sweep",
+        action="append",
+        metavar="FIELD=V1,V2",
+        help=f"with --image-sweep: a FlowModelConfig field's values (repeatable; default "
+        f"{' '.join(DEFAULT_SWEEP)}); cameras=N is the first N of {CAMERA_NAMES[:3]}...",
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=V",
+        help="with --image-sweep: change the base config (the checkpoint's, or the default)",
+    )
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser()
     args = ap.parse_args(argv)
+    if args.calls < 1 or args.warmup < 0:
+        ap.error(f"--calls must be >= 1 and --warmup >= 0 (got {args.calls}, {args.warmup})")
+    if args.preset and args.image_sweep:
+        ap.error("--preset and --image-sweep are separate benchmarks: give one")
+    if args.cuda_graphs and not args.preset:
+        ap.error("--cuda-graphs times the model-level call: use it with --preset pi05")
+    if (args.sweep or args.set) and not args.image_sweep:
+        ap.error("--sweep and --set shape the image sweep: use them with --image-sweep")
+    try:
+        device = torch.device(args.device)
+    except RuntimeError as e:
+        ap.error(f"--device {args.device!r}: {e}")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        ap.error(f"--device {args.device}: torch.cuda.is_available() is False on this machine")
+    if args.cuda_graphs:
+        try:
+            require_cuda(device)
+        except CudaGraphsUnavailable as e:
+            ap.error(f"--cuda-graphs: {e}")
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.preset:
+        return run_preset(args, device)
+    if args.image_sweep:
+        try:
+            return run_sweep(args, device)
+        except ValueError as e:
+            ap.error(str(e))
+    return run_backend(args)
 
+
+def run_preset(args: argparse.Namespace, device: torch.device) -> int:
+    """T_cond, T_step, T(10 NFE), T(two-stage) of the pi0.5-shaped model, eager and graphed."""
+    t0 = time.perf_counter()
+    model = pi05_shape.build(args.size, device, DTYPES[args.dtype])
+    built_s = time.perf_counter() - t0
+    shape = model.shape
+    inputs = pi05_shape.example_inputs(shape, 1, device)
+    g = torch.Generator().manual_seed(1)
+    noise = torch.randn(1, shape.horizon, shape.action_dim, generator=g).to(
+        device, model.embed.weight.dtype
+    )
+    grids = {name: Grid.of(build_sampler(n, p)) for name, (n, p) in PRESET_SAMPLERS.items()}
+    counts = model.parameter_counts()
+    gpu = f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else ""
+    m = {k: _millions(v) for k, v in counts.items()}
+    print(
+        f"pi05-shaped policy, size {args.size}, {args.dtype}, device {device}{gpu}, "
+        f"torch {torch.__version__}, threads {torch.get_num_threads()}, built in {built_s:.1f} s"
+    )
+    print(
+        f"parameters: vision {m['vision']}, prefix {m['prefix']} (embedding "
+        f"{m['prefix_embedding']}), expert {m['expert']} "
+        f"({_millions(counts['expert'] - counts['expert_adarms'])} without adaRMS "
+        f"{m['expert_adarms']}), total {m['total']}"
+    )
+    print(
+        f"shape: {shape.views} views x {shape.image_tokens} tokens + {shape.prompt_tokens} prompt "
+        f"= {shape.prefix_tokens} prefix tokens; {shape.layers} layers; "
+        f"H={shape.horizon} x D={shape.action_dim}; {args.calls} rounds after {args.warmup} warm-up"
+    )
+    costs, diff = [], None
+    for graphs in [False, True] if args.cuda_graphs else [False]:
+        cost, d = call_cost(model, inputs, noise, grids, args.calls, args.warmup, graphs)
+        costs.append(cost)
+        diff = d if graphs else diff
+    print_table(costs)
+    if diff is not None:
+        print(f"graph replay vs eager call, same noise: max |actions difference| {diff:.3g}")
+    if args.json:
+        write_json(
+            args.json,
+            {
+                "benchmark": "sampler_cost --preset pi05",
+                "size": args.size,
+                "dtype": args.dtype,
+                "device": str(device) + gpu,
+                "torch": torch.__version__,
+                "parameters": counts,
+                "prefix_tokens": shape.prefix_tokens,
+                "rounds": args.calls,
+                "rows_ms": [c.row() for c in costs],
+                "report_ms": REPORT,
+                "graph_vs_eager_max_abs_diff": diff,
+            },
+        )
+    return 0
+
+
+def print_table(costs: list) -> None:
+    cols = f"{'T_cond':>9}{'T_step':>9}{'T(10 NFE)':>11}{'T(two-st)':>11}{'T10/T2s':>9}"
+    print(f"{'ms, median':<22}{cols}{'T2s/E2':>8}")
+    r = REPORT
+    print(
+        f"{'report (4090 D, JAX)':<22}{r['T_cond']:>9.2f}{r['T_step']:>9.2f}{r['euler10']:>11.3f}"
+        f"{r['two_stage']:>11.3f}{r['ratio']:>8.3f}x{'':>8}"
+    )
+    for c in costs:
+        v = c.median
+        print(
+            f"{c.mode:<22}{v['T_cond']:>9.3f}{v['T_step']:>9.3f}{v['euler10']:>11.3f}"
+            f"{v['two_stage']:>11.3f}{c.ratio:>8.3f}x{v['two_stage'] / v['euler2']:>8.3f}"
+        )
+    for c in costs:
+        v = c.median
+        print(
+            f"{c.mode}: T_cond + 10 T_step = {v['T_cond'] + 10 * v['T_step']:.3f} ms, "
+            f"T_cond + 2 T_step = {v['T_cond'] + 2 * v['T_step']:.3f} ms; p10-p90 T(10 NFE) "
+            f"{c.p10['euler10']:.3f}-{c.p90['euler10']:.3f}, T(two-stage) "
+            f"{c.p10['two_stage']:.3f}-{c.p90['two_stage']:.3f}"
+        )
+    if len(costs) == 2:
+        e, g = costs[0].median, costs[1].median
+        print(
+            f"graphs / eager: T(10 NFE) {g['euler10'] / e['euler10']:.3f}, "
+            f"T(two-stage) {g['two_stage'] / e['two_stage']:.3f}, "
+            f"T_step {g['T_step'] / e['T_step']:.3f}"
+        )
+
+
+def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
+    """T_cond against image tokens, fitted T_cond = a + b * tokens, beside the state-only model."""
+    base = (
+        load_checkpoint(Path(args.checkpoint)).model_config
+        if args.checkpoint
+        else FlowModelConfig()
+    )
+    if args.set:
+        base = sweep_configs(base, [(f, vals[:1]) for f, vals in map(parse_axis, args.set)])[0]
+    axes = [parse_axis(a) for a in (args.sweep or DEFAULT_SWEEP)]
+    points, bare = cond_sweep(base, axes, args.calls, args.warmup, device)
+    print(
+        f"T_cond of rtvla's flow model (random weights, {device}, threads "
+        f"{torch.get_num_threads()}, {args.calls} rounds): width {base.width}, "
+        f"{base.prefix_layers} prefix layers, heads {base.heads}, "
+        f"prompt {base.prompt_tokens} tokens"
+    )
+    names = [f for f, _ in axes]
+    print(f"{'point':<44}{'image tokens':>13}{'T_cond ms':>11}{'p10':>8}{'p90':>8}")
+    for p in points:
+        label = ", ".join(f"{k}={_short(p.update[k])}" for k in names)
+        print(f"{label:<44}{p.image_tokens:>13}{p.t_cond:>11.3f}{p.p10:>8.3f}{p.p90:>8.3f}")
+    result = {
+        "benchmark": "sampler_cost --image-sweep",
+        "device": str(device),
+        "base": base.model_dump(),
+        "points": [
+            {"update": p.update, "image_tokens": p.image_tokens, "t_cond_ms": p.t_cond}
+            for p in points
+        ],
+        "state_only_t_cond_ms": bare.t_cond,
+    }
+    if len({p.image_tokens for p in points}) >= 2:
+        a, b, r2 = fit_line([p.image_tokens for p in points], [p.t_cond for p in points])
+        print(
+            f"fit T_cond = a + b * image_tokens: a {a:.3f} ms, b {b * 1000:.3f} us/token "
+            f"({b * 100:.3f} ms per 100 tokens), R^2 {r2:.4f} over {len(points)} points"
+        )
+        result["fit"] = {"a_ms": a, "b_ms_per_token": b, "r2": r2}
+    else:
+        print("fit: needs two distinct image-token counts")
+    print(
+        f"state-only model (no cameras): T_cond {bare.t_cond:.3f} ms "
+        f"(p10 {bare.p10:.3f}, p90 {bare.p90:.3f})"
+    )
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
+def _millions(n: int) -> str:
+    return f"{n / 1e6:.1f} M" if n >= 1e5 else f"{n / 1e3:.1f} k"
+
+
+def _short(v) -> str:
+    return (
+        "+".join(v) if isinstance(v, list) and v and all(isinstance(x, str) for x in v) else str(v)
+    )
+
+
+def write_json(path: str, data: dict) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(data, indent=2, default=str) + "\n")
+    print(f"wrote {path}")
+
+
+def run_backend(args: argparse.Namespace) -> int:
+    """The flow backend's whole call (request conversion included) for every sampler."""
     with tempfile.TemporaryDirectory() as tmp:
         if args.checkpoint:
             path = Path(args.checkpoint)

@@ -1,0 +1,199 @@
+"""benchmarks/sampler_cost.py's report-scale preset, its static-buffer (CUDA-graph) call and
+the T_cond-against-image-tokens sweep, at sizes a CPU runs in seconds.
+
+The graph capture itself needs a GPU; what is tested here is everything around it: the
+static-buffer call that gets captured gives exactly the plain call's numbers, re-reads its
+buffers on every call, and --cuda-graphs without CUDA stops with a clear error.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import model_cost
+import pi05_shape
+import sampler_cost
+from static_call import (
+    CudaGraphsUnavailable,
+    Grid,
+    StaticCall,
+    copy_into,
+    plain_call,
+)
+
+from rtvla.model.config import FlowModelConfig
+from rtvla.plugins.factory import build_sampler
+
+no_cuda = pytest.mark.skipif(torch.cuda.is_available(), reason="checks the no-CUDA error")
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def grids() -> dict[str, Grid]:
+    return {
+        "euler10": Grid.of(build_sampler("euler", {"steps": 10})),
+        "two_stage": Grid.of(build_sampler("two_stage", {})),
+    }
+
+
+def tiny(dtype=torch.float32):
+    model = pi05_shape.build("tiny", "cpu", dtype)
+    inputs = pi05_shape.example_inputs(model.shape)
+    noise = torch.randn(1, model.shape.horizon, model.shape.action_dim).to(dtype)
+    return model, inputs, noise
+
+
+def test_full_preset_has_pi05s_parameter_counts():
+    """Built on the meta device (no memory): SigLIP So400m ~0.4 B, Gemma 2B ~2.5 B with its
+    257k embedding, the ~300 M expert (plus pi0.5's adaRMS modulation), 3.35 B in all."""
+    counts = pi05_shape.build("full", "meta").parameter_counts()
+    m = {k: v / 1e6 for k, v in counts.items()}
+    assert 400 < m["vision"] < 430
+    assert 2450 < m["prefix"] < 2550 and 520 < m["prefix_embedding"] < 530
+    assert 300 < m["expert"] - m["expert_adarms"] < 330
+    assert counts["total"] == counts["vision"] + counts["prefix"] + counts["expert"]
+    s = pi05_shape.SIZES["full"]
+    assert (s.views * s.image_tokens, s.prefix_tokens, s.horizon, s.action_dim) == (
+        768,
+        816,
+        50,
+        32,
+    )
+
+
+def test_tiny_preset_runs_both_samplers_in_bf16():
+    model, inputs, noise = tiny(torch.bfloat16)
+    cache = model.encode(*inputs)
+    assert len(cache) == model.shape.layers
+    assert cache[0][0].shape == (1, model.shape.kv_heads, model.shape.prefix_tokens, 16)
+    for name, grid in grids().items():
+        out = plain_call(model, inputs, noise, grid)
+        assert out.shape == noise.shape and out.dtype == torch.bfloat16, name
+        assert torch.isfinite(out.float()).all() and not torch.equal(out, noise), name
+    with pytest.raises(ValueError, match="images must be"):
+        model.encode(inputs[0][:, :2], inputs[1])
+
+
+def test_static_call_equals_the_plain_call_and_rereads_its_buffers():
+    model, inputs, noise = tiny()
+    static = StaticCall(model, inputs, noise, grids())
+    other_inputs = pi05_shape.example_inputs(model.shape, seed=5)
+    other_noise = torch.randn_like(noise)
+    firsts = {}
+    for name, grid in grids().items():
+        got = static.call(name, inputs, noise).clone()
+        assert torch.equal(got, plain_call(model, inputs, noise, grid)), name
+        firsts[name] = got
+    for name, grid in grids().items():  # new inputs and noise go through the buffers
+        got = static.call(name, other_inputs, other_noise)
+        assert torch.equal(got, plain_call(model, other_inputs, other_noise, grid)), name
+        assert not torch.equal(got, firsts[name])
+    assert static.grids["two_stage"].nfe == 2 and static.grids["euler10"].nfe == 10
+    with pytest.raises(KeyError, match="no sampler 'euler5'"):
+        static.call("euler5")
+
+
+def test_copy_into_refuses_a_mismatched_tree():
+    dst = [(torch.zeros(2, 3), torch.zeros(2))]
+    with pytest.raises(ValueError, match=r"static buffer \(2, 3\) cannot take a tensor \(3, 3\)"):
+        copy_into(dst, [(torch.zeros(3, 3), torch.zeros(2))])
+    with pytest.raises(ValueError, match="1 items"):
+        copy_into(dst, [])
+
+
+@no_cuda
+def test_cuda_graphs_without_cuda_is_a_clear_error(capsys):
+    model, inputs, noise = tiny()
+    with pytest.raises(CudaGraphsUnavailable, match=r"torch.cuda.is_available\(\) is False"):
+        StaticCall(model, inputs, noise, grids()).capture()
+    with pytest.raises(SystemExit) as e:
+        sampler_cost.main(["--preset", "pi05", "--size", "tiny", "--cuda-graphs"])
+    assert e.value.code == 2
+    assert "--cuda-graphs: CUDA graphs need a CUDA GPU" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        sampler_cost.main(["--preset", "pi05", "--device", "cuda"])
+    assert "--device cuda: torch.cuda.is_available() is False" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        sampler_cost.main(["--cuda-graphs"])
+    assert "use it with --preset pi05" in capsys.readouterr().err
+
+
+def test_preset_tiny_prints_the_table_beside_the_report(tmp_path, capsys):
+    out = tmp_path / "cost.json"
+    args = ["--preset", "pi05", "--size", "tiny", "--calls", "2", "--warmup", "0"]
+    assert sampler_cost.main([*args, "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "report (4090 D, JAX)" in text and "61.557" in text and "2.804x" in text
+    assert "eager" in text and "total 0.2 M" in text
+    data = json.loads(out.read_text())
+    (row,) = data["rows_ms"]
+    assert row["mode"] == "eager" and row["euler10"] > row["T_step"] > 0
+    assert row["ratio"] == pytest.approx(row["euler10"] / row["two_stage"])
+
+
+def test_fit_line_recovers_a_known_line_from_synthetic_timings():
+    rng = np.random.default_rng(0)
+    tokens = np.array([16, 48, 64, 128, 192, 256, 432, 768] * 3)
+    t_cond = 1.5 + 0.02 * tokens + rng.normal(0, 0.05, tokens.shape)
+    a, b, r2 = model_cost.fit_line(tokens, t_cond)
+    assert a == pytest.approx(1.5, abs=0.05) and b == pytest.approx(0.02, rel=0.01)
+    assert 0.999 < r2 <= 1
+    assert model_cost.fit_line([0, 1, 2], [3, 5, 7]) == pytest.approx((3, 2, 1))
+    _, _, r2_flat_noise = model_cost.fit_line(tokens, rng.normal(0, 1, tokens.shape))
+    assert r2_flat_noise < 0.2
+    with pytest.raises(ValueError, match="two distinct x"):
+        model_cost.fit_line([5, 5], [1, 2])
+
+
+def test_sweep_axes_are_flow_config_fields_with_clear_errors():
+    assert model_cost.parse_axis("cameras=1,3") == (
+        "cameras",
+        [["top"], ["top", "left_wrist", "right_wrist"]],
+    )
+    assert model_cost.parse_axis("cameras=top+front") == ("cameras", [["top", "front"]])
+    assert model_cost.parse_axis("image_size=32,64") == ("image_size", [32, 64])
+    with pytest.raises(ValueError, match="'pixels' is not a FlowModelConfig field"):
+        model_cost.parse_axis("pixels=32")
+    with pytest.raises(ValueError, match="not FIELD=V1,V2"):
+        model_cost.parse_axis("image_size")
+    base = FlowModelConfig(cameras=["top"])
+    with pytest.raises(ValueError, match=r"sweep point .*'image_size': 30"):
+        model_cost.sweep_configs(base, [("image_size", [30])])  # not a multiple of patch 8
+
+
+def test_image_sweep_counts_tokens_and_times_the_state_only_model():
+    base = FlowModelConfig(width=16, heads=2, prefix_layers=1, expert_layers=1, prompt_tokens=8)
+    axes = [model_cost.parse_axis("cameras=1,2"), model_cost.parse_axis("image_size=16,32")]
+    points, bare = model_cost.cond_sweep(base, axes, rounds=2, warmup=0)
+    assert [p.image_tokens for p in points] == [4, 16, 8, 32]  # cameras x (size / 8)^2
+    assert bare.image_tokens == 0 and bare.config.cameras == []
+    assert all(p.t_cond > 0 for p in [*points, bare])
+    assert points[3].update == {"cameras": ["top", "left_wrist"], "image_size": 32}
+
+
+def test_image_sweep_command_prints_the_fit(tmp_path, capsys):
+    out = tmp_path / "sweep.json"
+    args = ["--image-sweep", "--sweep", "cameras=1,2", "--sweep", "image_size=16,32"]
+    args += ["--set", "width=16", "--set", "heads=2", "--set", "prefix_layers=1"]
+    assert sampler_cost.main([*args, "--calls", "2", "--warmup", "0", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "fit T_cond = a + b * image_tokens" in text and "state-only model" in text
+    data = json.loads(out.read_text())
+    assert data["base"]["width"] == 16 and len(data["points"]) == 4 and "r2" in data["fit"]
+    with pytest.raises(SystemExit):
+        sampler_cost.main(["--image-sweep", "--sweep", "pixels=3"])
+    assert "'pixels' is not a FlowModelConfig field" in capsys.readouterr().err
