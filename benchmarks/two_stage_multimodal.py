@@ -7,16 +7,21 @@ configs/train_multimodal_insertion.yaml, one with the report's two-stage objecti
 plain flow matching, and evaluates each with `rtvla offline`'s evaluator on the held-out
 episodes: integration error against the model's own Euler-100 solution from the same noise
 (Euler-200 as a check, the two-stage grid with the plain local velocity as the shortcut's
-ablation) and mode coverage. It prints the issue's ratios:
+ablation), mode coverage and the energy distance between each sampler's draws and the
+demonstrations at the nearest states. It prints the issue's ratios:
 
     two-stage integration error / Euler-2's          <= 0.5
     two-stage mode coverage vs Euler-10's            within 10%, Euler-2's measurably short
 
-and the shortcut term's share of the two-stage loss over training (lambda x shortcut loss /
-(first-stage loss + lambda x shortcut loss), per quarter of the run).
+the shortcut term's share of the two-stage loss over training (lambda x shortcut loss /
+(first-stage loss + lambda x shortcut loss), per quarter of the run), and the velocity field
+(r_k, theta_k of 10-NFE Euler) of each multimodal model beside the shipped unimodal
+transfer-cube checkpoint's (--unimodal-checkpoint/--unimodal-dataset; skipped without them).
 
     python benchmarks/two_stage_multimodal.py --episodes 40 --steps 1000      # ~10 min, 2 cores
     python benchmarks/two_stage_multimodal.py --finetune-steps 1000   # + fine-tuned from FM
+    python benchmarks/two_stage_multimodal.py --episodes 60 --val-episodes 8 --steps 5000 \
+        --finetune-steps 2500 --out runs/two_stage_multimodal_long      # the saved run
 
 Everything lands in --out; a rerun with the same arguments reuses the dataset and checkpoints.
 """
@@ -34,12 +39,14 @@ import yaml
 
 from rtvla.evaluation.config import OfflineConfig
 from rtvla.evaluation.offline import OfflineEvaluator, format_table, json_safe
+from rtvla.evaluation.velocity_field import format_side_by_side
 from rtvla.training.config import TrainConfig
 from rtvla.training.trainer import Trainer
 
 COLLECT = "configs/collect_multimodal_insertion.yaml"
 TRAIN = "configs/train_multimodal_insertion.yaml"
 OFFLINE = "configs/offline_multimodal_insertion.yaml"
+UNIMODAL_OFFLINE = "configs/offline_transfer_cube.yaml"
 TARGET_IE = 0.5
 TARGET_COVERAGE = 0.10
 
@@ -92,19 +99,24 @@ def train(
     return Path(result.checkpoint)
 
 
-def shortcut_share(run_dir: Path, weight: float = 0.1) -> list[float]:
-    """lambda x shortcut / (first stage + lambda x shortcut), per quarter of the run's
-    logged two-stage steps."""
+def shortcut_share(run_dir: Path, weight: float = 0.1) -> list[dict[str, float]]:
+    """Per quarter of the run's logged two-stage steps: lambda x shortcut / (first stage +
+    lambda x shortcut), and the two losses' means."""
     rows = []
     for line in (run_dir / "metrics.jsonl").read_text().splitlines():
         r = json.loads(line)
         if "loss_shortcut" in r and "loss_first_stage" in r:
-            rows.append((r["loss_first_stage"], r["loss_shortcut"]))
-    if not rows:
-        return []
+            rows.append((r["step"], r["loss_first_stage"], r["loss_shortcut"]))
     quarters = [rows[i * len(rows) // 4 : (i + 1) * len(rows) // 4] for i in range(4)]
     return [
-        sum(weight * s for _, s in q) / sum(f + weight * s for f, s in q) for q in quarters if q
+        {
+            "steps": f"{q[0][0]}-{q[-1][0]}",
+            "share": sum(weight * s for _, _, s in q) / sum(f + weight * s for _, f, s in q),
+            "first_stage": sum(f for _, f, _ in q) / len(q),
+            "shortcut": sum(s for _, _, s in q) / len(q),
+        }
+        for q in quarters
+        if q
     ]
 
 
@@ -119,15 +131,43 @@ def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, name: str) -> 
         progress=False,
         torch_threads=1,
     )
-    raw["velocity_field"]["windows"] = min(16, args.windows)
+    raw["velocity_field"]["windows"] = min(32, args.windows)
     raw["integration"].update(windows=args.ie_windows, draws=args.draws)
     raw["modes"].update(windows=args.mode_windows, draws=args.mode_draws)
+    raw["distance"].update(
+        windows=args.dist_windows, draws=args.dist_draws, references=args.dist_references
+    )
     result = OfflineEvaluator(OfflineConfig.model_validate(raw)).run()
     print(format_table(result.report))
     return result.report
 
 
-def summary(reports: dict[str, dict], shares: dict[str, list[float]]) -> str:
+def unimodal_field(args: argparse.Namespace) -> dict | None:
+    """The velocity field of the shipped unimodal checkpoint on its own held-out data (the
+    same 10-NFE Euler analysis, 32 windows), or None when either is missing."""
+    ckpt, data = args.unimodal_checkpoint, args.unimodal_dataset
+    if ckpt is None or data is None or not ckpt.is_file() or not (data / "meta").is_dir():
+        print(f"unimodal velocity field skipped: {ckpt} or {data} missing")
+        return None
+    raw = yaml.safe_load(Path(UNIMODAL_OFFLINE).read_text())
+    raw.update(
+        name="unimodal",
+        checkpoint=str(ckpt),
+        dataset=str(data),
+        windows=64,
+        samplers=[{"name": "euler", "params": {"steps": 10}, "label": "euler10"}],
+        reference=None,
+        out_dir=str(args.out / "offline_unimodal"),
+        progress=False,
+        torch_threads=1,
+        fk=None,
+    )
+    raw["velocity_field"].update(enabled=True, steps=10, windows=32)
+    raw["spread"]["enabled"] = False
+    return OfflineEvaluator(OfflineConfig.model_validate(raw)).run().report["velocity_field"]
+
+
+def summary(reports: dict[str, dict], shares: dict[str, list[dict]]) -> str:
     lines = ["", "=== two-stage on multimodal insertion: the issue's ratios ==="]
     for name, rep in reports.items():
         ie = rep["integration"]["samplers"]
@@ -156,10 +196,26 @@ def summary(reports: dict[str, dict], shares: dict[str, list[float]]) -> str:
             f"({'short' if c2 < c10 * (1 - TARGET_COVERAGE) else 'not short'} of Euler-10), "
             f"local-v {cov['two_stage local-v']['covered']:.3f}"
         )
+        ed = rep["distance"]["samplers"]
+        keys = ("euler10", "two_stage", "euler2", "two_stage local-v", "demo mean (collapsed)")
+        lines.append(
+            f"{name}: energy distance to the demonstrations ({rep['distance']['windows']} "
+            f"frames, {rep['distance']['multimodal_frames']} multimodal), mean / multimodal "
+            "frames: "
+            + ", ".join(f"{k} {ed[k]['mean']:.4f} / {_f(ed[k]['multimodal_mean'])}" for k in keys)
+        )
         if shares.get(name):
-            q = ", ".join(f"{s:.2e}" for s in shares[name])
+            q = ", ".join(
+                f"steps {r['steps']}: {r['share']:.2e} (first stage {r['first_stage']:.4f}, "
+                f"shortcut {r['shortcut']:.5f})"
+                for r in shares[name]
+            )
             lines.append(f"{name}: shortcut share of the two-stage loss by quarter: {q}")
     return "\n".join(lines)
+
+
+def _f(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4f}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -174,6 +230,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--draws", type=int, default=2, help="noise draws per integration frame")
     p.add_argument("--mode-windows", type=int, default=32)
     p.add_argument("--mode-draws", type=int, default=8)
+    p.add_argument("--dist-windows", type=int, default=32, help="frames of the energy distance")
+    p.add_argument("--dist-draws", type=int, default=8)
+    p.add_argument("--dist-references", type=int, default=8, help="nearest other episodes")
+    p.add_argument(
+        "--unimodal-checkpoint",
+        type=Path,
+        default=Path("checkpoints/default/transfer_cube_state.pt"),
+    )
+    p.add_argument("--unimodal-dataset", type=Path, default=Path("data/transfer_cube_default"))
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -192,6 +257,11 @@ def main(argv: list[str] | None = None) -> int:
     reports = {name: evaluate(args, dataset, c, name) for name, c in ckpts.items()}
     (args.out / "reports.json").write_text(json.dumps(json_safe(reports), indent=2) + "\n")
     print(summary(reports, shares))
+    fields = {f"{name} (multimodal insertion)": r["velocity_field"] for name, r in reports.items()}
+    unimodal = unimodal_field(args)
+    if unimodal is not None:
+        fields["default (unimodal transfer cube)"] = unimodal
+    print("", *format_side_by_side(fields), sep="\n")
     print(
         f"\n{args.episodes} episodes ({args.val_episodes} held out), {args.steps} steps per "
         f"model (fine-tune {args.finetune_steps}), seed {args.seed}; "

@@ -1,7 +1,8 @@
 # Offline evaluation on multimodal demonstrations (issue 14): the usual error rows, plus each
 # sampler's integration error against the model's own Euler-100 solution from the same noise
-# (Euler-200 as a check; the two-stage grid with the plain local velocity as an ablation row)
-# and mode coverage (which demonstrated mode each of several draws lands nearest):
+# (Euler-200 as a check; the two-stage grid with the plain local velocity as an ablation row),
+# mode coverage (which demonstrated mode each of several draws lands nearest) and the energy
+# distance between each sampler's draws and the demonstrations at the nearest states:
 #   rtvla offline configs/offline_multimodal_insertion.yaml
 name: offline_multimodal_insertion
 checkpoint: runs/train_multimodal_insertion/model.pt
@@ -30,6 +31,12 @@ modes:
   draws: 8
   min_gap: 0.2     # frames whose two modes' reference chunks differ less are left out
   between: 0.25    # a draw farther than 0.25 x the gap from its nearest mode is "between"
+distance:          # energy distance of each sampler's draws to the demonstrations there
+  enabled: true
+  windows: 32
+  draws: 8
+  references: 8    # the nearest-state frames of the 8 nearest other episodes
+  estimator: u     # unbiased U-statistic (v: >= 0 but favours collapsed samplers)
 fk:
   scene: bimanual_viperx_insertion.xml
 seed: 0

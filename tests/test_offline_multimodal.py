@@ -222,3 +222,24 @@ def test_mode_coverage_names_a_missing_mode_column(bimodal_setup, capsys):
     assert main(["offline", path]) != 0
     err = capsys.readouterr().err
     assert "'handedness'" in err and "collect_multimodal" in err
+
+
+def test_offline_reports_the_energy_distance_per_sampler(bimodal_setup, capsys):
+    root, ckpt = bimodal_setup
+    distance = {"enabled": True, "windows": 3, "draws": 4, "references": 3}
+    assert main(["offline", _yaml(root, ckpt, distance=distance)]) == 0
+    out = capsys.readouterr().out
+    assert "energy distance to the demonstrations, 3 frames" in out
+    report = json.loads((root / "out" / "offline.json").read_text())
+    ed = report["distance"]
+    assert ed["windows"] == 3 and ed["draws"] == 4 and ed["references"] == 3
+    assert ed["estimator"] == "u" and ed["multimodal_frames"] is not None  # modes are on
+    rows = ed["samplers"]
+    want = {"euler10", "euler2", "two_stage", "two_stage local-v", "demo mean (collapsed)"}
+    assert set(rows) == want  # the Euler-40 check is no sampler
+    for m in rows.values():
+        assert len(m["per_frame"]) == 3 and all(math.isfinite(v) for v in m["per_frame"])
+    # six episodes, each frame's own left out: five others, 6 references are too many
+    path = _yaml(root, ckpt, distance={**distance, "references": 6})
+    assert main(["offline", path]) != 0
+    assert "distance.references=6" in capsys.readouterr().err

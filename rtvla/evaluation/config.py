@@ -6,6 +6,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from rtvla.evaluation.distribution_distance import DistanceConfig
 from rtvla.evaluation.fk import DEFAULT_SCENE
 from rtvla.evaluation.integration_error import IntegrationConfig
 from rtvla.evaluation.metrics import ALOHA, ActionLayout
@@ -84,6 +85,7 @@ class OfflineConfig(Strict):
     spread: SpreadConfig = Field(default_factory=SpreadConfig)
     integration: IntegrationConfig = Field(default_factory=IntegrationConfig)
     modes: ModeCoverageConfig = Field(default_factory=ModeCoverageConfig)
+    distance: DistanceConfig = Field(default_factory=DistanceConfig)
     fk: FKConfig | None = Field(default_factory=FKConfig, description="null: no TCP metrics")
     layout: LayoutConfig = Field(default_factory=LayoutConfig)
     seed: int = Field(0, ge=0, description="noise seed; every sampler gets the same noise")

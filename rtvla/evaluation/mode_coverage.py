@@ -8,8 +8,8 @@ Distance rule. Every distance is the mean absolute difference over a whole chunk
 normalized action units (each dimension divided by the demonstrations' action std). For a
 frame, each mode's reference chunk is the recorded chunk (the next H actions, the last one
 repeated past the episode's end) at the frame, among all other episodes of that mode, whose
-state is nearest the frame's state (Euclidean, in state-std units). The gap is the distance
-between the two modes' reference chunks; frames whose gap is below `min_gap` are not
+state is nearest the frame's state (Euclidean, in state-std units; demo_pool.py). The gap is
+the distance between the two modes' reference chunks; frames whose gap is below `min_gap` are not
 multimodal and are left out. A sampled chunk is assigned to the mode whose reference is
 nearest; it lies *between* modes when that nearest distance exceeds `between` x the gap
 (default 0.25; the modes' midpoint is 0.5 x the gap from each, so `between` < 0.5).
@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+
+from rtvla.evaluation.demo_pool import DemoPool, chunk_at
 
 
 class ModeCoverageConfig(BaseModel):
@@ -49,12 +51,7 @@ def coverage_seed(seed: int, window: int, draw: int) -> int:
     return (2**42 + seed * 1_000_003 + window * 1_019 + draw) % (2**63)
 
 
-def _chunk(actions: np.ndarray, t: int, horizon: int) -> np.ndarray:
-    idx = np.minimum(np.arange(t, t + horizon), len(actions) - 1)
-    return actions[idx]
-
-
-class ModePool:
+class ModePool(DemoPool):
     """The demonstrations of each mode, searchable by state for a frame's reference chunks."""
 
     def __init__(
@@ -69,31 +66,31 @@ class ModePool:
                 f"mode coverage needs demonstrations of at least two modes, the dataset has "
                 f"{modes} (collect with a configs/collect_multimodal_*.yaml config)"
             )
+        super().__init__({i: (s, a) for i, (_, s, a) in episodes.items()}, horizon)
         self.modes = modes
-        self.horizon = horizon
         self.episodes = episodes
-        states = np.concatenate([s for _, s, _ in episodes.values()])
-        actions = np.concatenate([a for _, _, a in episodes.values()])
-        self.state_scale = np.maximum(states.std(axis=0), 1e-6)
-        self.action_scale = np.maximum(actions.std(axis=0), 1e-6)
         counts = {m: sum(1 for mm, _, _ in episodes.values() if mm == m) for m in modes}
         self.data_freq = {m: counts[m] / len(episodes) for m in modes}
 
     def references(self, state: np.ndarray, exclude: int | None = None) -> dict[int, np.ndarray]:
         """Per mode, the recorded chunk at the frame whose state is nearest `state`, among
         that mode's episodes other than `exclude` (the frame's own)."""
-        best: dict[int, tuple[float, np.ndarray]] = {}
-        for index, (mode, states, actions) in self.episodes.items():
-            if index == exclude:
-                continue
-            d = np.linalg.norm((states - state) / self.state_scale, axis=1)
-            t = int(np.argmin(d))
-            if mode not in best or d[t] < best[mode][0]:
-                best[mode] = (float(d[t]), _chunk(actions, t, self.horizon))
+        best: dict[int, tuple[float, int, int]] = {}
+        for index, (d, t) in self.nearest_frames(state, exclude).items():
+            mode = self.episodes[index][0]
+            if mode not in best or d < best[mode][0]:
+                best[mode] = (d, index, t)
         missing = [m for m in self.modes if m not in best]
         if missing:
             raise ValueError(f"no other episode of mode(s) {missing} to compare with")
-        return {m: best[m][1] for m in self.modes}
+        return {
+            m: chunk_at(self.episodes[best[m][1]][2], best[m][2], self.horizon) for m in self.modes
+        }
+
+    def gap(self, refs: dict[int, np.ndarray]) -> float:
+        """The least distance between two modes' reference chunks."""
+        chunks = list(refs.values())
+        return min(self.distance(a, b) for i, a in enumerate(chunks) for b in chunks[i + 1 :])
 
     def distance(self, a: np.ndarray, b: np.ndarray) -> float:
         return float(np.mean(np.abs(np.asarray(a) - np.asarray(b)) / self.action_scale))
@@ -123,8 +120,7 @@ class ModeCoverage:
         return refs
 
     def _gap(self, refs: dict[int, np.ndarray]) -> float:
-        chunks = list(refs.values())
-        return min(self.pool.distance(a, b) for i, a in enumerate(chunks) for b in chunks[i + 1 :])
+        return self.pool.gap(refs)
 
     def add(
         self, label: str, draws: np.ndarray, refs: dict[int, np.ndarray], frame_mode: int

@@ -10,7 +10,9 @@ frame, so load drift on a shared machine hits each alike. Inference time is the 
 The velocity-field analysis runs N-NFE Euler on a subset of the same frames and records v_k.
 Optional analyses on subsets of the frames, several noise draws each: the integration error
 of every sampler against the model's own Euler-100 solution from the same noise
-(integration_error.py) and, on multimodal demonstrations, mode coverage (mode_coverage.py).
+(integration_error.py), the energy distance between each sampler's draws and the
+demonstrations at the same observation (distribution_distance.py) and, on multimodal
+demonstrations, mode coverage (mode_coverage.py).
 """
 
 from __future__ import annotations
@@ -32,6 +34,12 @@ from tqdm import tqdm
 from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.evaluation import velocity_field
 from rtvla.evaluation.config import OfflineConfig
+from rtvla.evaluation.demo_pool import DemoPool
+from rtvla.evaluation.distribution_distance import (
+    DistanceAccumulator,
+    distance_seed,
+    format_distance,
+)
 from rtvla.evaluation.fk import AlohaFK
 from rtvla.evaluation.integration_error import (
     IntegrationAccumulator,
@@ -200,8 +208,10 @@ class OfflineEvaluator:
         if c.spread.enabled:
             self.spread = SpreadAccumulator(self.layout.arm_joints)
             self.spread_windows = evenly(len(self.windows), c.spread.windows)
+        self._demos: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
         self._setup_integration(params, spec)
         self._setup_coverage()
+        self._setup_distance()
 
     def _setup_integration(self, params: FlowParams, spec: PolicySpec) -> None:
         """The reference (and check) Euler solvers and the local-velocity ablation rows."""
@@ -243,22 +253,63 @@ class OfflineEvaluator:
         dataset = self.source.dataset
         episodes = {}
         self.episode_modes: dict[int, int] = {}
-        for i in dataset.episode_indices:
-            mode = dataset.episode_meta(int(i)).get(c.column)
+        for i, (states, actions) in self._load_demos().items():
+            mode = dataset.episode_meta(i).get(c.column)
             if mode is None:
                 raise ValueError(
                     f"modes.enabled needs a per-episode {c.column!r} metadata column; episode "
                     f"{i} of {self.config.dataset} has none (collect with "
                     f"configs/collect_multimodal_*.yaml)"
                 )
-            data = self.source.episode(int(i))
-            states = np.asarray(data[STATE], dtype=np.float64).reshape(len(data[STATE]), -1)
-            actions = np.asarray(data[ACTION], dtype=np.float64).reshape(len(data[ACTION]), -1)
-            episodes[int(i)] = (int(mode), states, actions)
-            self.episode_modes[int(i)] = int(mode)
+            episodes[i] = (int(mode), states, actions)
+            self.episode_modes[i] = int(mode)
         pool = ModePool(episodes, self.model_config.horizon)
         self.coverage = ModeCoverage(pool, c.min_gap, c.between)
         self.cov_windows = evenly(len(self.windows), c.windows)
+
+    def _load_demos(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Every episode's states (T, S) and actions (T, D), read once for the analyses that
+        compare with the demonstrations at the same observation."""
+        if self._demos is None:
+            self._demos = {}
+            for i in self.source.dataset.episode_indices:
+                data = self.source.episode(int(i))
+                states = np.asarray(data[STATE], dtype=np.float64).reshape(len(data[STATE]), -1)
+                actions = np.asarray(data[ACTION], dtype=np.float64)
+                self._demos[int(i)] = (states, actions.reshape(len(actions), -1))
+        return self._demos
+
+    def _setup_distance(self) -> None:
+        """The pool each frame's reference chunks come from (all episodes but the frame's)."""
+        c = self.config.distance
+        self.distance: DistanceAccumulator | None = None
+        self.dist_windows: set[int] = set()
+        if not c.enabled:
+            return
+        demos = self._load_demos()
+        if len(demos) - 1 < c.references:
+            raise ValueError(
+                f"distance.references={c.references} but the dataset has only {len(demos)} "
+                f"episodes (each frame's own is left out)"
+            )
+        self.demo_pool = DemoPool(demos, self.model_config.horizon)
+        self.distance = DistanceAccumulator(self.demo_pool.action_scale, c.estimator)
+        self.dist_windows = evenly(len(self.windows), c.windows)
+
+    def add_distance(self, request: PolicyRequest, episode: int, window: int) -> None:
+        assert self.distance is not None
+        c = self.config.distance
+        state = np.asarray(request.state, dtype=np.float64)
+        refs = self.demo_pool.neighbours(state, c.references, exclude=episode)
+        multimodal = None
+        if self.coverage is not None:
+            pool = self.coverage.pool
+            multimodal = pool.gap(pool.references(state, exclude=episode)) >= self.coverage.min_gap
+        self.distance.frame(window, refs, multimodal)
+        seeds = [distance_seed(self.config.seed, window, j) for j in range(c.draws)]
+        for label, policy in self._analysis_policies().items():
+            if "(check)" not in label:
+                self.distance.add(label, self._draws(policy, request, seeds), refs)
 
     def _analysis_policies(self) -> dict[str, FlowPolicy]:
         return {**self.policies, **getattr(self, "extra_policies", {})}
@@ -337,6 +388,8 @@ class OfflineEvaluator:
                     self.add_integration(request, w)
                 if w in self.cov_windows:
                     self.add_coverage(request, ep, w)
+                if w in self.dist_windows:
+                    self.add_distance(request, ep, w)
                 bar.update(1)
         bar.close()
         report = self.report(preds, refs, times, nfe)
@@ -413,6 +466,9 @@ class OfflineEvaluator:
             report["integration"] = self.integration.summarize(self.config.integration.draws)
         if self.coverage is not None:
             report["mode_coverage"] = self.coverage.summarize(self.config.modes.draws)
+        if self.distance is not None:
+            d = self.config.distance
+            report["distance"] = self.distance.summarize(d.draws, d.references)
         return report
 
     def write(self, report: dict[str, Any]) -> OfflineResult:
@@ -520,4 +576,6 @@ def format_table(report: dict[str, Any]) -> str:
         lines += ["", *format_integration(report["integration"])]
     if report.get("mode_coverage"):
         lines += ["", *format_coverage(report["mode_coverage"])]
+    if report.get("distance"):
+        lines += ["", *format_distance(report["distance"])]
     return "\n".join(lines)

@@ -121,3 +121,29 @@ def plot(summary: dict, path: str | Path, title: str = "") -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def format_side_by_side(summaries: dict[str, dict]) -> list[str]:
+    """r_k and theta_k of several models' summaries in one table, a column pair per model
+    (the report's premise: a fine-tuned VLA's field turns sharply at the last steps)."""
+    if not summaries:
+        raise ValueError("no velocity-field summaries to compare")
+    steps = {s["steps"] for s in summaries.values()}
+    if len(steps) != 1:
+        raise ValueError(f"the summaries have different step counts: {sorted(steps)}")
+    n = steps.pop()
+    names = list(summaries)
+    width = max(max(len(x) for x in names), 15)
+    lines = [
+        f"velocity field, {n}-NFE Euler (normalized action space), mean over windows: "
+        + ", ".join(f"{k} {s['windows']} windows" for k, s in summaries.items()),
+        "  k  " + "  ".join(f"{name:>{width}}" for name in names),
+        "     " + "  ".join(f"{'r_k   theta_k':>{width}}" for _ in names),
+    ]
+    for i in range(n):
+        cells = []
+        for s in summaries.values():
+            theta = f"{s['theta_deg_mean'][i - 1]:7.2f}" if i > 0 else "      -"
+            cells.append(f"{s['r_mean'][i]:.3f} {theta}".rjust(width))
+        lines.append(f"  {i + 1:<3d}" + "  ".join(cells))
+    return lines
