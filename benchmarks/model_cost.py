@@ -237,27 +237,55 @@ def prefix_length(model: FlowPolicyModel, inputs: PrefixInputs) -> int:
 
 @dataclass
 class SweepPoint:
+    """One model of the sweep: its config, what the sweep set, its counted image tokens and
+    pixels, and median (p10, p90) ms of `encode` (T_cond) and of one `velocity` (T_step)."""
+
     config: FlowModelConfig
     update: dict
     image_tokens: int
+    pixels: int
     t_cond: float
     p10: float
     p90: float
+    t_step: float
+
+    def call_ms(self, nfe: int) -> float:
+        """The call's model time at `nfe` evaluations: T_cond + nfe * T_step."""
+        return self.t_cond + nfe * self.t_step
+
+
+def least_squares(features: list, y) -> tuple[list[float], float]:
+    """y = c0 + c1 f1 + c2 f2 + ... by least squares -> ([c0, c1, ...], R^2).
+
+    Refuses features that do not determine the coefficients (a constant or collinear one):
+    the fit would be arbitrary, not a measurement."""
+    y = np.asarray(y, float)
+    cols = [np.ones_like(y)] + [np.asarray(f, float) for f in features]
+    if y.ndim != 1 or any(c.shape != y.shape for c in cols):
+        raise ValueError(f"features and y must be 1-D of one length, got {[c.shape for c in cols]}")
+    design = np.stack(cols, axis=1)
+    if np.linalg.matrix_rank(design) < design.shape[1]:
+        raise ValueError(
+            f"the {len(features)} feature(s) and an intercept are not independent over these "
+            f"{len(y)} points (a constant or collinear feature): no unique fit"
+        )
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    ss_res = float(np.sum((y - design @ coef) ** 2))
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    return [float(c) for c in coef], (1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0)
 
 
 def fit_line(xs, ys) -> tuple[float, float, float]:
     """Least squares y = a + b x -> (a, b, R^2). Needs two distinct x."""
-    x, y = np.asarray(xs, float), np.asarray(ys, float)
-    if x.shape != y.shape or x.ndim != 1:
-        raise ValueError(f"xs and ys must be 1-D of one length, got {x.shape} and {y.shape}")
-    if len(np.unique(x)) < 2:
+    x = np.asarray(xs, float)
+    if x.ndim == 1 and len(np.unique(x)) < 2:
         raise ValueError(f"a line needs at least two distinct x values, got {sorted(set(x))}")
-    design = np.stack([np.ones_like(x), x], axis=1)
-    (a, b), *_ = np.linalg.lstsq(design, y, rcond=None)
-    ss_res = float(np.sum((y - (a + b * x)) ** 2))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
-    return float(a), float(b), r2
+    (a, b), r2 = least_squares([x], ys)
+    return a, b, r2
+
+
+def image_pixels(config: FlowModelConfig) -> int:
+    return sum(_camera_size(config, cam) ** 2 for cam in config.cameras)
 
 
 def cond_sweep(
@@ -267,7 +295,7 @@ def cond_sweep(
     warmup: int,
     device: torch.device | str = "cpu",
 ) -> tuple[list[SweepPoint], SweepPoint]:
-    """T_cond of every sweep point and of the state-only model, interleaved.
+    """T_cond and T_step of every sweep point and of the state-only model, interleaved.
 
     Image tokens are counted, not assumed: the point's prefix length minus the state-only
     model's, so an image encoder added later (keypoints: one token per keypoint) is counted
@@ -281,20 +309,26 @@ def cond_sweep(
     base_len = prefix_length(*models[0])
     tokens = [prefix_length(m, i) - base_len for m, i in models]
 
-    def encoder(model: FlowPolicyModel, inputs: PrefixInputs):
-        return lambda: model.encode(inputs)
-
-    fns = {str(k): encoder(m, i) for k, (m, i) in enumerate(models)}
+    fns = {}
     with torch.no_grad():
+        for k, (model, inputs) in enumerate(models):
+            cache = model.encode(inputs)
+            c = model.config
+            x = torch.randn(1, c.horizon, c.action_dim, device=device)
+            one = torch.ones(1, device=device)
+            fns[f"cond{k}"] = lambda m=model, i=inputs: m.encode(i)
+            fns[f"step{k}"] = lambda m=model, ca=cache, x=x, t=one: m.velocity(ca, x, t, t)
         times = interleaved_times(fns, rounds, warmup, synchronizer(device))
     points = [
         SweepPoint(
             c,
             update,
             tokens[k],
-            statistics.median(times[str(k)]),
-            float(np.percentile(times[str(k)], 10)),
-            float(np.percentile(times[str(k)], 90)),
+            image_pixels(c),
+            statistics.median(times[f"cond{k}"]),
+            float(np.percentile(times[f"cond{k}"], 10)),
+            float(np.percentile(times[f"cond{k}"], 90)),
+            statistics.median(times[f"step{k}"]),
         )
         for k, (c, update) in enumerate(entries)
     ]

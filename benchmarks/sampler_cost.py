@@ -49,7 +49,15 @@ from rtvla.plugins.factory import build_policy, build_sampler
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the helper modules beside this one
 import pi05_shape
-from model_cost import CAMERA_NAMES, call_cost, cond_sweep, fit_line, parse_axis, sweep_configs
+from model_cost import (
+    CAMERA_NAMES,
+    call_cost,
+    cond_sweep,
+    fit_line,
+    least_squares,
+    parse_axis,
+    sweep_configs,
+)
 from pi05_shape import SIZES
 from static_call import CudaGraphsUnavailable, Grid, require_cuda
 
@@ -309,32 +317,69 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
         f"prompt {base.prompt_tokens} tokens"
     )
     names = [f for f, _ in axes]
-    print(f"{'point':<44}{'image tokens':>13}{'T_cond ms':>11}{'p10':>8}{'p90':>8}")
-    for p in points:
-        label = ", ".join(f"{k}={_short(p.update[k])}" for k in names)
-        print(f"{label:<44}{p.image_tokens:>13}{p.t_cond:>11.3f}{p.p10:>8.3f}{p.p90:>8.3f}")
+    labels = [", ".join(f"{k}={_short(p.update[k])}" for k in names) for p in points]
+    w = max(len(x) for x in [*labels, "state only"]) + 2
+    print(
+        f"{'point':<{w}}{'tokens':>7}{'pixels':>8}{'T_cond':>9}{'p10':>8}{'p90':>8}"
+        f"{'T_step':>8}{'T(10)':>9}{'T(2)':>8}   (ms; T(N) = T_cond + N T_step)"
+    )
+    for label, p in [("state only", bare), *zip(labels, points, strict=True)]:
+        print(
+            f"{label:<{w}}{p.image_tokens:>7}{p.pixels:>8}{p.t_cond:>9.3f}{p.p10:>8.3f}"
+            f"{p.p90:>8.3f}{p.t_step:>8.3f}{p.call_ms(10):>9.3f}{p.call_ms(2):>8.3f}"
+        )
     result = {
         "benchmark": "sampler_cost --image-sweep",
         "device": str(device),
+        "threads": torch.get_num_threads(),
+        "rounds": args.calls,
         "base": base.model_dump(),
         "points": [
-            {"update": p.update, "image_tokens": p.image_tokens, "t_cond_ms": p.t_cond}
+            {
+                "update": p.update,
+                "image_tokens": p.image_tokens,
+                "pixels": p.pixels,
+                "t_cond_ms": p.t_cond,
+                "t_step_ms": p.t_step,
+            }
             for p in points
         ],
-        "state_only_t_cond_ms": bare.t_cond,
+        "state_only": {"t_cond_ms": bare.t_cond, "t_step_ms": bare.t_step},
     }
-    if len({p.image_tokens for p in points}) >= 2:
-        a, b, r2 = fit_line([p.image_tokens for p in points], [p.t_cond for p in points])
+    tokens = [p.image_tokens for p in points]
+    if len(set(tokens)) >= 2:
+        a, b, r2 = fit_line(tokens, [p.t_cond for p in points])
         print(
-            f"fit T_cond = a + b * image_tokens: a {a:.3f} ms, b {b * 1000:.3f} us/token "
+            f"fit T_cond = a + b * image_tokens: a {a:.3f} ms, b {b * 1000:.2f} us/token "
             f"({b * 100:.3f} ms per 100 tokens), R^2 {r2:.4f} over {len(points)} points"
         )
+        sa, sb, sr2 = fit_line(tokens, [p.t_step for p in points])
+        print(
+            f"fit T_step = a + b * image_tokens: a {sa:.3f} ms, b {sb * 1000:.2f} us/token, "
+            f"R^2 {sr2:.4f} (the expert's cross-attention reads every prefix token)"
+        )
         result["fit"] = {"a_ms": a, "b_ms_per_token": b, "r2": r2}
+        result["fit_t_step"] = {"a_ms": sa, "b_ms_per_token": sb, "r2": sr2}
+        try:  # where tokens and pixels vary apart (a keypoint encoder), split the two costs
+            (a2, bt, bp), r2p = least_squares(
+                [tokens, [p.pixels for p in points]], [p.t_cond for p in points]
+            )
+            print(
+                f"fit T_cond = a + b * tokens + c * pixels: a {a2:.3f} ms, b {bt * 1000:.2f} "
+                f"us/token, c {bp * 1e6:.3f} ns/pixel, R^2 {r2p:.4f}"
+            )
+            result["fit_tokens_pixels"] = {
+                "a_ms": a2,
+                "b_ms_per_token": bt,
+                "c_ms_per_pixel": bp,
+                "r2": r2p,
+            }
+        except ValueError:
+            print("(tokens and pixels are proportional here: the line above is the only fit)")
     else:
         print("fit: needs two distinct image-token counts")
     print(
-        f"state-only model (no cameras): T_cond {bare.t_cond:.3f} ms "
-        f"(p10 {bare.p10:.3f}, p90 {bare.p90:.3f})"
+        f"state-only model (no cameras): T_cond {bare.t_cond:.3f} ms, T_step {bare.t_step:.3f} ms"
     )
     if args.json:
         write_json(args.json, result)
@@ -346,9 +391,11 @@ def _millions(n: int) -> str:
 
 
 def _short(v) -> str:
-    return (
-        "+".join(v) if isinstance(v, list) and v and all(isinstance(x, str) for x in v) else str(v)
-    )
+    """A sweep value for the table: a camera list as its count when it is CAMERA_NAMES'
+    first n (as `cameras=n` sets it), else joined by +."""
+    if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+        return str(len(v)) if v == CAMERA_NAMES[: len(v)] else "+".join(v)
+    return str(v)
 
 
 def write_json(path: str, data: dict) -> None:

@@ -159,6 +159,19 @@ def test_fit_line_recovers_a_known_line_from_synthetic_timings():
         model_cost.fit_line([5, 5], [1, 2])
 
 
+def test_least_squares_splits_token_and_pixel_costs_and_refuses_collinear_features():
+    """A keypoint encoder's T_cond grows with pixels (its conv trunk) and tokens apart."""
+    rng = np.random.default_rng(1)
+    tokens = rng.integers(16, 200, 30).astype(float)
+    pixels = rng.integers(1_000, 50_000, 30).astype(float)
+    t_cond = 2.0 + 0.03 * tokens + 4e-4 * pixels + rng.normal(0, 0.02, 30)
+    (a, b, c), r2 = model_cost.least_squares([tokens, pixels], t_cond)
+    assert (a, b, c) == pytest.approx((2.0, 0.03, 4e-4), rel=0.05)
+    assert r2 > 0.999
+    with pytest.raises(ValueError, match="collinear"):  # patches: pixels = 64 tokens
+        model_cost.least_squares([tokens, 64 * tokens], t_cond)
+
+
 def test_sweep_axes_are_flow_config_fields_with_clear_errors():
     assert model_cost.parse_axis("cameras=1,3") == (
         "cameras",
@@ -180,6 +193,8 @@ def test_image_sweep_counts_tokens_and_times_the_state_only_model():
     axes = [model_cost.parse_axis("cameras=1,2"), model_cost.parse_axis("image_size=16,32")]
     points, bare = model_cost.cond_sweep(base, axes, rounds=2, warmup=0)
     assert [p.image_tokens for p in points] == [4, 16, 8, 32]  # cameras x (size / 8)^2
+    assert [p.pixels for p in points] == [256, 1024, 512, 2048]
+    assert all(p.t_step > 0 and p.call_ms(10) > p.call_ms(2) > p.t_cond for p in points)
     assert bare.image_tokens == 0 and bare.config.cameras == []
     assert all(p.t_cond > 0 for p in [*points, bare])
     assert points[3].update == {"cameras": ["top", "left_wrist"], "image_size": 32}
