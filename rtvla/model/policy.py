@@ -11,6 +11,8 @@ t and s are floats or tensors of shape (B,) or (B, H) (per-token times).
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import torch
@@ -24,7 +26,7 @@ from rtvla.model.prefix import PrefixEncoder
 @dataclass
 class PrefixInputs:
     """A batch of conditions: normalized state (B, S), prompt ids and mask (B, L), and
-    images {camera: (B, 3, image_size, image_size) uint8} (see `prefix.prepare_images`)."""
+    images {camera: (B, 3, size, size) uint8} (see `prefix.prepare_images`)."""
 
     state: torch.Tensor
     prompt_ids: torch.Tensor
@@ -51,6 +53,7 @@ class PrefixCache:
     tokens: torch.Tensor  # (B, P, W)
     mask: torch.Tensor  # (B, 1, 1, P) bool, True = attend
     kv: list[tuple[torch.Tensor, torch.Tensor]]
+    aux: torch.Tensor | None = None  # training-only auxiliary prediction (see FlowModelConfig)
 
     @property
     def batch_size(self) -> int:
@@ -80,12 +83,26 @@ class FlowPolicyModel(nn.Module):
         self.config = config
         self.prefix_encoder = PrefixEncoder(config)
         self.expert = ActionExpert(config)
+        self._captured: list[PrefixCache] | None = None
 
     def encode(self, inputs: PrefixInputs) -> PrefixCache:
-        tokens, mask = self.prefix_encoder(
+        tokens, mask, aux = self.prefix_encoder(
             inputs.state, inputs.prompt_ids, inputs.prompt_mask, inputs.images
         )
-        return PrefixCache(tokens, mask[:, None, None, :], self.expert.keys_values(tokens))
+        cache = PrefixCache(tokens, mask[:, None, None, :], self.expert.keys_values(tokens), aux)
+        if self._captured is not None:
+            self._captured.append(cache)
+        return cache
+
+    @contextlib.contextmanager
+    def capture_encodes(self) -> Iterator[list[PrefixCache]]:
+        """Collect every cache `encode` makes inside the block: the trainer reads the
+        auxiliary prediction from the objective's own encode instead of encoding twice."""
+        self._captured = []
+        try:
+            yield self._captured
+        finally:
+            self._captured = None
 
     def velocity(
         self,

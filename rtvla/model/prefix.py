@@ -41,16 +41,72 @@ class PatchStem(nn.Module):
         return self.patch(x).flatten(2).transpose(1, 2)  # (B, tokens, width)
 
 
+class SpatialSoftmax(nn.Module):
+    """Feature maps (B, K, h, w) -> the expected image position of each map, (B, K, 2) in
+    [-1, 1]: a keypoint per channel (Levine et al. 2016), with a learned temperature."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        weights = torch.softmax(x.flatten(2) / self.log_temperature.exp(), dim=-1)
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
+        grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).view(h * w, 2)
+        return weights @ grid  # (B, K, 2): x then y
+
+
+class KeypointStem(nn.Module):
+    """A small conv trunk (total stride 4) and a spatial softmax: K (x, y) keypoints per image.
+
+    Cheap enough to train on a CPU and quick to learn object positions, where patch tokens
+    from scratch need far more data (the 64x64 patch model rarely found the cube).
+    """
+
+    def __init__(self, keypoints: int, channels: int) -> None:
+        super().__init__()
+        c = channels
+        self.trunk = nn.Sequential(
+            nn.Conv2d(3, c, 5, stride=2, padding=2),
+            nn.GroupNorm(4, c),
+            nn.GELU(),
+            nn.Conv2d(c, c, 3, stride=2, padding=1),
+            nn.GroupNorm(4, c),
+            nn.GELU(),
+            nn.Conv2d(c, 2 * c, 3, padding=1),
+            nn.GroupNorm(4, 2 * c),
+            nn.GELU(),
+            nn.Conv2d(2 * c, keypoints, 1),
+        )
+        self.softmax = SpatialSoftmax()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.softmax(self.trunk(x.float() * (2.0 / 255.0) - 1.0))
+
+
 class PrefixEncoder(nn.Module):
     def __init__(self, config: FlowModelConfig) -> None:
         super().__init__()
         c = config
         self.config = c
         w = c.width
-        if c.cameras:
+        if c.cameras and c.image_encoder == "patches":
             self.stem = PatchStem(w, c.patch_size)
             self.image_pos = nn.Parameter(torch.randn(c.image_tokens, w) * 0.02)
             self.camera_emb = nn.Parameter(torch.randn(len(c.cameras), w) * 0.02)
+        if c.cameras and c.image_encoder == "keypoints":
+            self.keypoint_stems = nn.ModuleDict(
+                {cam: KeypointStem(c.keypoints, c.trunk_channels) for cam in c.cameras}
+            )
+            self.keypoint_proj = nn.Sequential(nn.Linear(2, w), nn.GELU(), nn.Linear(w, w))
+            self.keypoint_emb = nn.Parameter(torch.randn(len(c.cameras), c.keypoints, w) * 0.02)
+            if c.aux_dim:
+                n = len(c.cameras) * c.keypoints * 2
+                self.aux_head = nn.Sequential(
+                    nn.Linear(n, 256), nn.GELU(), nn.Linear(256, c.aux_dim)
+                )
         self.token_emb = nn.Embedding(VOCAB_SIZE, w)
         self.prompt_pos = nn.Parameter(torch.randn(c.prompt_tokens, w) * 0.02)
         self.state_proj = nn.Linear(c.state_dim, w)
@@ -77,20 +133,29 @@ class PrefixEncoder(nn.Module):
         prompt_ids: torch.Tensor,
         prompt_mask: torch.Tensor,
         images: dict[str, torch.Tensor],
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Normalized state (B, S), prompt ids/mask (B, L), images {cam: (B, 3, h, w) uint8}.
 
-        Returns prefix tokens (B, P, W) and their validity mask (B, P).
+        Returns prefix tokens (B, P, W), their validity mask (B, P) and, in training mode with
+        `aux_dim` > 0, the auxiliary head's prediction (B, aux_dim) (else None).
         """
         c = self.config
         b = state.shape[0]
-        parts, masks = [], []
+        parts, masks, keypoints = [], [], []
         for i, cam in enumerate(c.cameras):
             if cam not in images:
                 raise KeyError(f"camera {cam!r} missing from the inputs (have {sorted(images)})")
-            tokens = self.stem(images[cam]) + self.image_pos + self.camera_emb[i]
+            if c.image_encoder == "keypoints":
+                points = self.keypoint_stems[cam](images[cam])  # (B, K, 2)
+                keypoints.append(points)
+                tokens = self.keypoint_proj(points) + self.keypoint_emb[i]
+            else:
+                tokens = self.stem(images[cam]) + self.image_pos + self.camera_emb[i]
             parts.append(tokens)
             masks.append(torch.ones(b, tokens.shape[1], dtype=torch.bool, device=state.device))
+        aux = None
+        if c.aux_dim and self.training:  # training only: the pose is never an input
+            aux = self.aux_head(torch.cat(keypoints, dim=1).flatten(1))
         parts.append(self.token_emb(prompt_ids) + self.prompt_pos)
         masks.append(prompt_mask.bool())
         parts.append((self.state_proj(state) + self.state_type).unsqueeze(1))
@@ -99,4 +164,4 @@ class PrefixEncoder(nn.Module):
         mask = torch.cat(masks, dim=1)
         if self.layers is not None:
             x = self.layers(x, src_key_padding_mask=~mask)
-        return self.norm(x), mask
+        return self.norm(x), mask, aux

@@ -156,7 +156,7 @@ class FlowPolicy(PolicyBackend):
             if cam not in images:
                 raise ValueError(f"request lacks camera {cam!r} (has {sorted(images)})")
             img = torch.from_numpy(_image_hwc(cam, images[cam]).copy())[None]
-            tensors[cam] = prepare_images(img, c.image_size).to(self.device)
+            tensors[cam] = prepare_images(img, c.camera_size(cam)).to(self.device)
         return PrefixInputs(
             state=self.normalizer.state(torch.from_numpy(state)[None]).to(self.device),
             prompt_ids=torch.from_numpy(ids)[None].to(self.device),

@@ -76,6 +76,29 @@ class ValidationConfig(Strict):
     )
 
 
+class AugmentConfig(Strict):
+    """Image augmentation, training only (the validation windows are never augmented)."""
+
+    random_shift: float = Field(
+        0.0,
+        ge=0.0,
+        lt=0.5,
+        description="pad each image by this fraction of its side (edge pixels repeated) and "
+        "crop it back at a random offset, per image (DrQ's random shift); 0: off",
+    )
+
+
+class AuxiliaryConfig(Strict):
+    """A training-only regression target for the model's auxiliary head (`model.aux_dim`):
+    e.g. the simulator's object poses, so the image features learn where the object is.
+    The policy never receives these features as an input."""
+
+    features: list[str] = Field(
+        default_factory=lambda: ["observation.environment_state"], min_length=1
+    )
+    weight: float = Field(1.0, gt=0, description="its loss weight beside the objective's")
+
+
 class TrainConfig(Strict):
     name: str = "train"
     seed: int = 0
@@ -92,8 +115,27 @@ class TrainConfig(Strict):
     device: str = "cpu"
     torch_threads: int | None = Field(None, ge=1)
     progress: bool = True
+    augment: AugmentConfig = Field(default_factory=AugmentConfig)
+    auxiliary: AuxiliaryConfig | None = None
     init_from: str | None = Field(
         None,
         description="start from this checkpoint's weights (same model config) with a fresh "
         "optimizer and schedule: e.g. fine-tune a flow-matching model with two_stage",
     )
+
+    @model_validator(mode="after")
+    def _auxiliary(self) -> TrainConfig:
+        if bool(self.model.aux_dim) != (self.auxiliary is not None):
+            raise ValueError(
+                f"model.aux_dim is {self.model.aux_dim} but auxiliary is "
+                f"{'set' if self.auxiliary else 'unset'}: give both (the head and its target) "
+                "or neither"
+            )
+        if self.augment.random_shift and not self.model.cameras:
+            raise ValueError("augment.random_shift needs model.cameras (there are no images)")
+        if self.auxiliary and set(self.auxiliary.features) & set(self.dataset.state_features):
+            raise ValueError(
+                f"auxiliary.features {self.auxiliary.features} are also model inputs in "
+                f"dataset.state_features {self.dataset.state_features}"
+            )
+        return self

@@ -150,13 +150,17 @@ class LeRobotSource:
     models)."""
 
     def __init__(
-        self, root: str, cameras: Sequence[str] = (), state_features: Sequence[str] = (STATE,)
+        self,
+        root: str,
+        cameras: Sequence[str] = (),
+        state_features: Sequence[str] = (STATE,),
+        extra_features: Sequence[str] = (),
     ) -> None:
         from rtvla.datasets import LeRobotDataset
 
         self.dataset = LeRobotDataset(root)
         features = self.dataset.features
-        self.keys = list(dict.fromkeys([*state_features, STATE, ACTION]))
+        self.keys = list(dict.fromkeys([*state_features, *extra_features, STATE, ACTION]))
         self.keys += [IMAGE_PREFIX + c for c in cameras]
         missing = [k for k in self.keys if k not in features]
         if missing:
@@ -186,10 +190,14 @@ class LeRobotSource:
 
 
 def open_dataset(
-    root: str, cameras: Sequence[str] = (), state_features: Sequence[str] = (STATE,)
+    root: str,
+    cameras: Sequence[str] = (),
+    state_features: Sequence[str] = (STATE,),
+    extra_features: Sequence[str] = (),
 ) -> EpisodeSource:
-    """A LeRobot dataset directory (v3.0 or v2.1) through `rtvla.datasets`."""
-    return LeRobotSource(root, cameras, state_features)
+    """A LeRobot dataset directory (v3.0 or v2.1) through `rtvla.datasets`; `extra_features`
+    are loaded too (e.g. auxiliary training targets) without being model inputs."""
+    return LeRobotSource(root, cameras, state_features, extra_features)
 
 
 @dataclass
@@ -214,6 +222,7 @@ class TrainBatch:
     actions: torch.Tensor  # (B, H, D) normalized
     action_mask: torch.Tensor  # (B, H) bool, False past the episode end
     future: FutureWindows | None = None  # only when the sampler's future_ticks > 0
+    aux_target: torch.Tensor | None = None  # (B, A) normalized, with auxiliary features
 
     @property
     def batch_size(self) -> int:
@@ -225,7 +234,27 @@ class TrainBatch:
             self.actions.to(device),
             self.action_mask.to(device),
             None if self.future is None else self.future.to(device),
+            None if self.aux_target is None else self.aux_target.to(device),
         )
+
+
+@dataclass
+class AuxStats:
+    """Mean/std of the auxiliary features over the training frames; the std is floored
+    (`MIN_STD`) so a near-constant value (an upright cube's quaternion) does not blow up."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    MIN_STD = 1e-2
+
+    @classmethod
+    def fit(cls, values: torch.Tensor) -> AuxStats:
+        v = values.double()
+        return cls(v.mean(0).float(), v.std(0, unbiased=False).clamp_min(cls.MIN_STD).float())
+
+    def normalize(self, values: torch.Tensor) -> torch.Tensor:
+        return (values - self.mean) / self.std
 
 
 def frame_stats(state: np.ndarray, action: np.ndarray) -> Normalizer:
@@ -251,11 +280,17 @@ class WindowSampler:
         config: FlowModelConfig,
         normalizer: Normalizer | None = None,
         state_features: Sequence[str] = (STATE,),
+        aux_features: Sequence[str] = (),
+        aux_stats: AuxStats | None = None,
     ) -> None:
+        """`aux_features`: per-frame targets of the auxiliary head (normalized with
+        `aux_stats`, fitted to these frames when None); their total size is `config.aux_dim`."""
         if not episodes:
             raise ValueError("WindowSampler needs at least one episode")
         self.config = config
         self.state_features = list(state_features)
+        self.aux_features = list(aux_features)
+        aux_parts: list[np.ndarray] = []
         self.tokenizer = ByteTokenizer(config.prompt_tokens)
         states, actions, images, prompt_ids, prompt_masks = (
             [],
@@ -287,6 +322,8 @@ class WindowSampler:
                     f"episode {i}: state/action dims {state.shape[1]}/{action.shape[1]} do not "
                     f"match the model's {config.state_dim}/{config.action_dim}"
                 )
+            if self.aux_features:
+                aux_parts.append(self._aux_of(ep, i, n))
             states.append(state)
             actions.append(action)
             for cam in config.cameras:
@@ -295,9 +332,8 @@ class WindowSampler:
                     have = sorted(k[len(IMAGE_PREFIX) :] for k in ep if k.startswith(IMAGE_PREFIX))
                     raise ValueError(f"episode {i} has no camera {cam!r} (has {have})")
                 frames = torch.as_tensor(np.asarray(ep[key]))
-                resized = [
-                    prepare_images(frames[j : j + 256], config.image_size) for j in range(0, n, 256)
-                ]
+                size = config.camera_size(cam)
+                resized = [prepare_images(frames[j : j + 256], size) for j in range(0, n, 256)]
                 images[cam].append(torch.cat(resized))
             ids, mask = self.tokenizer.encode(str(ep.get("task", "")))
             prompt_ids.append(np.repeat(ids[None], n, 0))
@@ -310,6 +346,11 @@ class WindowSampler:
         self.raw_state = torch.from_numpy(np.concatenate(states))
         self.raw_action = torch.from_numpy(np.concatenate(actions))
         self.images = {c: torch.cat(v) for c, v in images.items()}
+        self.raw_aux = torch.from_numpy(np.concatenate(aux_parts)) if aux_parts else None
+        self.aux_stats = None
+        if self.raw_aux is not None:
+            self.aux_stats = aux_stats if aux_stats is not None else AuxStats.fit(self.raw_aux)
+            self.aux = self.aux_stats.normalize(self.raw_aux)
         self.prompt_ids = torch.from_numpy(np.concatenate(prompt_ids))
         self.prompt_mask = torch.from_numpy(np.concatenate(prompt_masks))
         self.fingerprint = self._fingerprint(lengths)
@@ -325,6 +366,22 @@ class WindowSampler:
         self.num_frames = offset
         self.episodes = list(episodes)
 
+    def _aux_of(self, ep: Mapping[str, Any], index: int, n: int) -> np.ndarray:
+        absent = [k for k in self.aux_features if k not in ep]
+        if absent:
+            raise ValueError(
+                f"episode {index} lacks auxiliary features {absent} (has {sorted(ep)})"
+            )
+        aux = np.concatenate(
+            [np.asarray(ep[k], dtype=np.float32).reshape(n, -1) for k in self.aux_features], axis=1
+        )
+        if aux.shape[1] != self.config.aux_dim:
+            raise ValueError(
+                f"auxiliary features {self.aux_features} have {aux.shape[1]} values per frame, "
+                f"model.aux_dim is {self.config.aux_dim}"
+            )
+        return aux
+
     def set_normalizer(self, normalizer: Normalizer) -> None:
         """Normalize the windows with `normalizer` (e.g. a resumed checkpoint's)."""
         self.normalizer = normalizer
@@ -337,6 +394,8 @@ class WindowSampler:
         h.update(np.asarray(lengths, dtype=np.int64).tobytes())
         for t in (self.raw_state, self.raw_action, self.prompt_ids, self.prompt_mask):
             h.update(np.ascontiguousarray(t.numpy()).tobytes())
+        if self.raw_aux is not None:
+            h.update(np.ascontiguousarray(self.raw_aux.numpy()).tobytes())
         for cam in sorted(self.images):
             h.update(cam.encode())
             h.update(np.ascontiguousarray(self.images[cam][::10].numpy()).tobytes())
@@ -359,6 +418,8 @@ class WindowSampler:
             images={c: v[frames] for c, v in self.images.items()},
         )
         batch = TrainBatch(prefix, self.action[idx], valid)
+        if self.raw_aux is not None:
+            batch.aux_target = self.aux[frames]
         if self.future_ticks:
             batch.future = self.future_windows(frames)
         return batch

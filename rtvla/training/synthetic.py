@@ -3,7 +3,9 @@
 Joints move in pairs around circles; the prompt sets the direction ("clockwise" or
 "counterclockwise") and the radius and phase come from a seed, so the next actions follow
 from the state and prompt, as in a demonstration. With cameras on, each frame shows a bright
-dot whose position is the first joint pair, so an image-conditioned model can see the state.
+dot whose position is the first joint pair, so an image-conditioned model can see the state;
+with `record_dot` the dot's position is also recorded as `observation.environment_state` (like
+the simulator's object pose: an auxiliary training target, not an input).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ def generate_episodes(
     cameras: tuple[str, ...] = (),
     image_size: int = 32,
     seed: int = 0,
+    record_dot: bool = False,
 ) -> InMemoryEpisodes:
     if num_episodes < 1 or length < 2:
         raise ValueError("need at least one episode of at least two frames")
@@ -63,6 +66,8 @@ def generate_episodes(
             "timestamp": (np.arange(length) / fps).astype(np.float32),
             "task": prompt,
         }
+        if record_dot:
+            episode["observation.environment_state"] = traj[:-1, 0:2].astype(np.float32)
         for cam in cameras:
             episode[f"observation.images.{cam}"] = np.stack(
                 [_dot_image(traj[k, 0], traj[k, 1], image_size) for k in range(length)]

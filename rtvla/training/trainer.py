@@ -28,6 +28,8 @@ from rtvla.model.checkpoint import (
 from rtvla.model.policy import FlowPolicyModel
 from rtvla.plugins.factory import build_sampler
 from rtvla.plugins.registry import load_plugin
+from rtvla.training.augment import random_shift
+from rtvla.training.auxiliary import auxiliary_errors, auxiliary_loss
 from rtvla.training.config import TrainConfig
 from rtvla.training.data import (
     EpisodeSource,
@@ -66,7 +68,8 @@ def build_source(config: TrainConfig) -> EpisodeSource:
             image_size=g.image_size,
             seed=g.seed,
         )
-    return open_dataset(str(d.root), config.model.cameras, d.state_features)
+    extra = config.auxiliary.features if config.auxiliary else ()
+    return open_dataset(str(d.root), config.model.cameras, d.state_features, extra)
 
 
 def build_objective(config: TrainConfig) -> Objective:
@@ -177,11 +180,18 @@ class Trainer:
         )
         self.held_out_episodes = val_eps
         features = c.dataset.state_features
-        self.train_data = WindowSampler(self.source, train_eps, c.model, None, features)
+        aux = c.auxiliary.features if c.auxiliary else ()
+        self.train_data = WindowSampler(self.source, train_eps, c.model, None, features, aux)
         # an objective may ask for longer windows (VLASH's offset augmentation)
         self.train_data.future_ticks = int(getattr(self.objective, "future_ticks", 0))
         val_data = WindowSampler(
-            self.source, val_eps, c.model, self.train_data.normalizer, features
+            self.source,
+            val_eps,
+            c.model,
+            self.train_data.normalizer,
+            features,
+            aux,
+            self.train_data.aux_stats,
         )
         self.data_fingerprint = hashlib.blake2b(
             (self.train_data.fingerprint + val_data.fingerprint).encode(), digest_size=16
@@ -304,6 +314,10 @@ class Trainer:
             metrics[f"val_action_mse_{name}"] = sampled_action_mse(
                 self.model, self.val_batches, sampler, v.seed
             )
+        if self.config.auxiliary is not None:
+            metrics.update(
+                auxiliary_errors(self.model, self.val_batches, self.train_data.aux_stats)
+            )
         return metrics
 
     def _write_metrics(self, record: dict) -> None:
@@ -317,8 +331,17 @@ class Trainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         batch = self.train_data.sample(c.batch_size, self.generator).to(self.device)
+        if c.augment.random_shift:
+            images = batch.prefix.images
+            for cam in sorted(images):
+                images[cam] = random_shift(images[cam], c.augment.random_shift, self.generator)
         self.model.train()
-        loss, metrics = self.objective.loss(self.model, batch, self.generator)
+        with self.model.capture_encodes() as caches:
+            loss, metrics = self.objective.loss(self.model, batch, self.generator)
+        if c.auxiliary is not None:
+            aux_loss = auxiliary_loss(caches, batch)
+            loss = loss + c.auxiliary.weight * aux_loss
+            metrics["aux_loss"] = float(aux_loss.detach())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if c.optimizer.grad_clip is not None:
