@@ -27,6 +27,18 @@ import torch.nn.functional as F
 from torch import nn
 
 
+def _sdpa_has_gqa() -> bool:
+    try:
+        q, kv = torch.zeros(1, 2, 1, 2), torch.zeros(1, 1, 1, 2)
+        F.scaled_dot_product_attention(q, kv, kv, enable_gqa=True)
+    except TypeError:
+        return False
+    return True
+
+
+_HAS_GQA = _sdpa_has_gqa()
+
+
 @dataclass(frozen=True)
 class Pi05Shape:
     """Sizes: `SIZES["full"]` is pi0.5's; `SIZES["tiny"]` is the same code for a CPU test."""
@@ -70,6 +82,35 @@ class Pi05Shape:
     @property
     def prefix_tokens(self) -> int:
         return self.views * self.image_tokens + self.prompt_tokens
+
+    def work(self) -> dict[str, float]:
+        """Matmul FLOPs of `encode` and of one `velocity` (batch 1), and the bytes of weights
+        one velocity call reads at 2 bytes a parameter: what bounds T_cond (compute) and T_step
+        (weight traffic) on a given GPU. Norms, RoPE and other elementwise work left out."""
+        hd, kvd = self.heads * self.head_dim, self.kv_heads * self.head_dim
+        p, h, n = self.prefix_tokens, self.horizon, self.views * self.image_tokens
+        vit = self.vit_layers * (
+            2 * n * (4 * self.vit_width**2 + 2 * self.vit_width * self.vit_mlp)
+            + 4 * self.views * self.image_tokens**2 * self.vit_width
+        )
+        vit += 2 * n * (3 * self.patch**2 * self.vit_width + self.vit_width * self.width)
+
+        def layer(w: int, mlp: int, tokens: int, keys: int) -> float:
+            proj = 2 * tokens * (w * hd + 2 * w * kvd + hd * w + 3 * w * mlp)
+            return proj + 4 * tokens * keys * hd
+
+        encode = vit + self.layers * layer(self.width, self.mlp, p, p)
+        expert_params = self.layers * (
+            self.expert_width * (2 * hd + 2 * kvd) + 3 * self.expert_width * self.expert_mlp
+        )
+        ada = (2 * self.layers + 1) * 3 * self.expert_width**2
+        step = self.layers * layer(self.expert_width, self.expert_mlp, h, p + h)
+        step += 2 * h * 2 * self.action_dim * self.expert_width + 2 * ada
+        return {
+            "encode_flop": float(encode),
+            "step_flop": float(step),
+            "step_weight_bytes": 2.0 * (expert_params + ada),
+        }
 
 
 SIZES = {
@@ -153,7 +194,15 @@ class MQAttention(nn.Module):
         return apply_rope(q, cos, sin), apply_rope(k, cos, sin), v
 
     def attend(self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        y = F.scaled_dot_product_attention(q, k, v, enable_gqa=self.s.kv_heads != self.s.heads)
+        if self.s.kv_heads == self.s.heads:
+            y = F.scaled_dot_product_attention(q, k, v)
+        elif _HAS_GQA:  # the kernels read the one KV head for all query heads
+            y = F.scaled_dot_product_attention(q, k, v, enable_gqa=True)
+        else:  # torch < 2.5: repeat the KV heads (same result, more memory traffic)
+            rep = self.s.heads // self.s.kv_heads
+            y = F.scaled_dot_product_attention(
+                q, k.repeat_interleave(rep, 1), v.repeat_interleave(rep, 1)
+            )
         b, _, n, _ = y.shape
         return self.o(y.transpose(1, 2).reshape(b, n, -1))
 

@@ -240,6 +240,13 @@ def run_preset(args: argparse.Namespace, device: torch.device) -> int:
         f"= {shape.prefix_tokens} prefix tokens; {shape.layers} layers; "
         f"H={shape.horizon} x D={shape.action_dim}; {args.calls} rounds after {args.warmup} warm-up"
     )
+    work = shape.work()
+    print(
+        f"work: encode {work['encode_flop'] / 1e12:.3f} TFLOP (matmuls), a velocity call "
+        f"{work['step_flop'] / 1e9:.2f} GFLOP reading {work['step_weight_bytes'] / 1e9:.3f} GB "
+        f"of weights; the report's T_cond {REPORT['T_cond']} ms would be "
+        f"{work['encode_flop'] / REPORT['T_cond'] / 1e9:.0f} TFLOP/s at this shape"
+    )
     costs, diff = [], None
     for graphs in [False, True] if args.cuda_graphs else [False]:
         cost, d = call_cost(model, inputs, noise, grids, args.calls, args.warmup, graphs)
@@ -258,6 +265,7 @@ def run_preset(args: argparse.Namespace, device: torch.device) -> int:
                 "device": str(device) + gpu,
                 "torch": torch.__version__,
                 "parameters": counts,
+                "work": work,
                 "prefix_tokens": shape.prefix_tokens,
                 "rounds": args.calls,
                 "rows_ms": [c.row() for c in costs],

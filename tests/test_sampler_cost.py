@@ -67,12 +67,14 @@ def test_full_preset_has_pi05s_parameter_counts():
     assert 300 < m["expert"] - m["expert_adarms"] < 330
     assert counts["total"] == counts["vision"] + counts["prefix"] + counts["expert"]
     s = pi05_shape.SIZES["full"]
-    assert (s.views * s.image_tokens, s.prefix_tokens, s.horizon, s.action_dim) == (
-        768,
-        816,
-        50,
-        32,
-    )
+    assert (s.views * s.image_tokens, s.prefix_tokens) == (768, 816)
+    assert (s.horizon, s.action_dim) == (50, 32)
+    work = (
+        s.work()
+    )  # ~2 FLOP per parameter per token: 2 x 2.0 B x 816 + 2 x 0.4 B x 768 + attention
+    assert 3.8e12 < work["encode_flop"] < 4.2e12
+    assert 3.1e10 < work["step_flop"] < 4.0e10  # 2 x 315 M x 50 + attention over 866 keys
+    assert work["step_weight_bytes"] == pytest.approx(2 * counts["expert"], rel=0.01)
 
 
 def test_tiny_preset_runs_both_samplers_in_bf16():
