@@ -10,6 +10,9 @@ the successful episodes. Conditions run in parallel worker processes (`--jobs`).
     python benchmarks/closed_loop_success.py --samplers euler10 two_stage --episodes 50
     python benchmarks/closed_loop_success.py --config configs/demo_cameras.yaml \
         --checkpoint checkpoints/default/transfer_cube_cameras.pt
+    python benchmarks/closed_loop_success.py --config configs/demo_multimodal_insertion.yaml \
+        --checkpoint runs/two_stage_multimodal_long/ts_finetune/model.pt --conditions default \
+        --samplers two_stage euler10 euler2 --jobs 1        # insertion: one condition
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from rtvla.cli.common import add_overrides_arg
 SAMPLERS = {
     "euler10": ("euler", {"steps": 10}),
     "euler5": ("euler", {"steps": 5}),
+    "euler2": ("euler", {"steps": 2}),
     "uniform2": ("uniform2", {}),
     "two_stage": ("two_stage", {}),
 }

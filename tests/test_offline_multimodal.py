@@ -243,3 +243,18 @@ def test_offline_reports_the_energy_distance_per_sampler(bimodal_setup, capsys):
     path = _yaml(root, ckpt, distance={**distance, "references": 6})
     assert main(["offline", path]) != 0
     assert "distance.references=6" in capsys.readouterr().err
+
+
+def test_velocity_fields_side_by_side():
+    from rtvla.evaluation.velocity_field import format_side_by_side, summarize
+
+    straight = [[np.ones((4, 2)) * (1 + 0.01 * k) for k in range(3)] for _ in range(2)]
+    turning = [[np.array([[1.0, 0.0]] * 4), np.array([[1.0, 0.0]] * 4), np.array([[0.0, 1.0]] * 4)]]
+    lines = format_side_by_side({"unimodal": summarize(straight), "bimodal": summarize(turning)})
+    assert "unimodal 2 windows" in lines[0] and "bimodal 1 windows" in lines[0]
+    rows = [line.split() for line in lines[3:]]
+    assert [r[0] for r in rows] == ["1", "2", "3"]
+    # k = 3: the straight field keeps its direction (0 deg), the turning one turns 90 deg
+    assert float(rows[2][2]) == pytest.approx(0.0, abs=1e-3) and float(rows[2][4]) == 90.0
+    with pytest.raises(ValueError, match="step counts"):
+        format_side_by_side({"a": summarize(straight), "b": summarize([turning[0][:2]])})
