@@ -368,6 +368,22 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
         )
         result["fit"] = {"a_ms": a, "b_ms_per_token": b, "r2": r2}
         result["fit_t_step"] = {"a_ms": sa, "b_ms_per_token": sb, "r2": sr2}
+        try:  # attention over the whole prefix grows with its square
+            (qa, qb, qc), qr2 = least_squares(
+                [tokens, [t * t for t in tokens]], [p.t_cond for p in points]
+            )
+            print(
+                f"fit T_cond = a + b * tokens + c * tokens^2: a {qa:.3f} ms, b {qb * 1000:.2f} "
+                f"us/token, c {qc * 1e6:.3f} ns/token^2, R^2 {qr2:.4f}"
+            )
+            result["fit_quadratic"] = {
+                "a_ms": qa,
+                "b_ms_per_token": qb,
+                "c_ms_per_token2": qc,
+                "r2": qr2,
+            }
+        except ValueError:
+            pass  # fewer than three distinct token counts
         try:  # where tokens and pixels vary apart (a keypoint encoder), split the two costs
             (a2, bt, bp), r2p = least_squares(
                 [tokens, [p.pixels for p in points]], [p.t_cond for p in points]
@@ -383,7 +399,7 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
                 "r2": r2p,
             }
         except ValueError:
-            print("(tokens and pixels are proportional here: the line above is the only fit)")
+            print("(tokens and pixels are proportional here: no separate pixel cost to fit)")
     else:
         print("fit: needs two distinct image-token counts")
     print(
