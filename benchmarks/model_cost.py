@@ -294,8 +294,10 @@ def cond_sweep(
     rounds: int,
     warmup: int,
     device: torch.device | str = "cpu",
-) -> tuple[list[SweepPoint], SweepPoint]:
-    """T_cond and T_step of every sweep point and of the state-only model, interleaved.
+) -> tuple[list[SweepPoint], SweepPoint, SweepPoint | None]:
+    """T_cond and T_step of every sweep point, of the state-only model and of `base` itself
+    (when it has cameras: the policy being costed), interleaved. Returns (points, state-only,
+    base or None).
 
     Image tokens are counted, not assumed: the point's prefix length minus the state-only
     model's, so an image encoder added later (keypoints: one token per keypoint) is counted
@@ -304,7 +306,10 @@ def cond_sweep(
     configs = sweep_configs(base, axes)
     names = [f for f, _ in axes]
     bare = state_only(base)
-    entries = [(bare, {"cameras": []})] + [(c, {n: getattr(c, n) for n in names}) for c in configs]
+    entries = [(bare, {"cameras": []})]
+    if base.cameras:
+        entries.append((base, {}))
+    entries += [(c, {n: getattr(c, n) for n in names}) for c in configs]
     models = [(flow_model(c, device), flow_inputs(c, device)) for c, _ in entries]
     base_len = prefix_length(*models[0])
     tokens = [prefix_length(m, i) - base_len for m, i in models]
@@ -332,4 +337,6 @@ def cond_sweep(
         )
         for k, (c, update) in enumerate(entries)
     ]
-    return points[1:], points[0]
+    if base.cameras:
+        return points[2:], points[0], points[1]
+    return points[1:], points[0], None

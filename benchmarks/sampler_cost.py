@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 
 from rtvla.core.types import PolicyRequest, RequestPlan
 from rtvla.interfaces.policy import PolicySpec
@@ -172,6 +173,11 @@ def parser() -> argparse.ArgumentParser:
         metavar="FIELD=V",
         help="with --image-sweep: change the base config (the checkpoint's, or the default)",
     )
+    ap.add_argument(
+        "--config",
+        help="with --image-sweep: the base model from a training config's model: section "
+        "(or use --checkpoint); the base itself is timed too when it has cameras",
+    )
     ap.add_argument("--json", help="also write the figures to this JSON file")
     return ap
 
@@ -185,8 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--preset and --image-sweep are separate benchmarks: give one")
     if args.cuda_graphs and not args.preset:
         ap.error("--cuda-graphs times the model-level call: use it with --preset pi05")
-    if (args.sweep or args.set) and not args.image_sweep:
-        ap.error("--sweep and --set shape the image sweep: use them with --image-sweep")
+    if (args.sweep or args.set or args.config) and not args.image_sweep:
+        ap.error("--sweep, --set and --config shape the image sweep: use them with --image-sweep")
     try:
         device = torch.device(args.device)
     except RuntimeError as e:
@@ -309,15 +315,18 @@ def print_table(costs: list) -> None:
 
 def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
     """T_cond against image tokens, fitted T_cond = a + b * tokens, beside the state-only model."""
-    base = (
-        load_checkpoint(Path(args.checkpoint)).model_config
-        if args.checkpoint
-        else FlowModelConfig()
-    )
+    if args.checkpoint and args.config:
+        raise ValueError("give the base model as --checkpoint or --config, not both")
+    if args.checkpoint:
+        base = load_checkpoint(Path(args.checkpoint)).model_config
+    elif args.config:
+        base = model_config_of(Path(args.config))
+    else:
+        base = FlowModelConfig()
     if args.set:
         base = sweep_configs(base, [(f, vals[:1]) for f, vals in map(parse_axis, args.set)])[0]
     axes = [parse_axis(a) for a in (args.sweep or DEFAULT_SWEEP)]
-    points, bare = cond_sweep(base, axes, args.calls, args.warmup, device)
+    points, bare, own = cond_sweep(base, axes, args.calls, args.warmup, device)
     print(
         f"T_cond of rtvla's flow model (random weights, {device}, threads "
         f"{torch.get_num_threads()}, {args.calls} rounds): width {base.width}, "
@@ -326,12 +335,13 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
     )
     names = [f for f, _ in axes]
     labels = [", ".join(f"{k}={_short(p.update[k])}" for k in names) for p in points]
-    w = max(len(x) for x in [*labels, "state only"]) + 2
+    w = max(len(x) for x in [*labels, "base (the config)"]) + 2
     print(
         f"{'point':<{w}}{'tokens':>7}{'pixels':>8}{'T_cond':>9}{'p10':>8}{'p90':>8}"
         f"{'T_step':>8}{'T(10)':>9}{'T(2)':>8}   (ms; T(N) = T_cond + N T_step)"
     )
-    for label, p in [("state only", bare), *zip(labels, points, strict=True)]:
+    rows = [("state only", bare), *([("base (the config)", own)] if own else [])]
+    for label, p in [*rows, *zip(labels, points, strict=True)]:
         print(
             f"{label:<{w}}{p.image_tokens:>7}{p.pixels:>8}{p.t_cond:>9.3f}{p.p10:>8.3f}"
             f"{p.p90:>8.3f}{p.t_step:>8.3f}{p.call_ms(10):>9.3f}{p.call_ms(2):>8.3f}"
@@ -354,6 +364,13 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
         ],
         "state_only": {"t_cond_ms": bare.t_cond, "t_step_ms": bare.t_step},
     }
+    if own:
+        result["base_point"] = {
+            "image_tokens": own.image_tokens,
+            "pixels": own.pixels,
+            "t_cond_ms": own.t_cond,
+            "t_step_ms": own.t_step,
+        }
     tokens = [p.image_tokens for p in points]
     if len(set(tokens)) >= 2:
         a, b, r2 = fit_line(tokens, [p.t_cond for p in points])
@@ -405,6 +422,13 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
     print(
         f"state-only model (no cameras): T_cond {bare.t_cond:.3f} ms, T_step {bare.t_step:.3f} ms"
     )
+    if own:
+        print(
+            f"the base config ({own.image_tokens} image tokens): T_cond {own.t_cond:.3f} ms "
+            f"= {own.t_cond / bare.t_cond:.2f}x the state-only model's; a call at 10 NFE "
+            f"{own.call_ms(10):.3f} ms vs {bare.call_ms(10):.3f} ms, at 2 NFE "
+            f"{own.call_ms(2):.3f} ms vs {bare.call_ms(2):.3f} ms"
+        )
     if args.json:
         write_json(args.json, result)
     return 0
@@ -420,6 +444,21 @@ def _short(v) -> str:
     if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
         return str(len(v)) if v == CAMERA_NAMES[: len(v)] else "+".join(v)
     return str(v)
+
+
+def model_config_of(path: Path) -> FlowModelConfig:
+    """The `model:` mapping of a training config (or a YAML that is only that mapping)."""
+    if not path.is_file():
+        raise ValueError(f"--config {path}: no such file")
+    data = yaml.safe_load(path.read_text())
+    if isinstance(data, dict) and isinstance(data.get("model"), dict):
+        data = data["model"]
+    if not isinstance(data, dict):
+        raise ValueError(f"--config {path}: expected a mapping with a model: section")
+    try:
+        return FlowModelConfig.model_validate(data)
+    except ValueError as e:
+        raise ValueError(f"--config {path}: its model section is not a FlowModelConfig: {e}") from e
 
 
 def write_json(path: str, data: dict) -> None:

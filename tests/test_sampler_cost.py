@@ -193,7 +193,8 @@ def test_sweep_axes_are_flow_config_fields_with_clear_errors():
 def test_image_sweep_counts_tokens_and_times_the_state_only_model():
     base = FlowModelConfig(width=16, heads=2, prefix_layers=1, expert_layers=1, prompt_tokens=8)
     axes = [model_cost.parse_axis("cameras=1,2"), model_cost.parse_axis("image_size=16,32")]
-    points, bare = model_cost.cond_sweep(base, axes, rounds=2, warmup=0)
+    points, bare, own = model_cost.cond_sweep(base, axes, rounds=2, warmup=0)
+    assert own is None  # the base has no cameras: only the sweep and the state-only model
     assert [p.image_tokens for p in points] == [4, 16, 8, 32]  # cameras x (size / 8)^2
     assert [p.pixels for p in points] == [256, 1024, 512, 2048]
     assert all(p.t_step > 0 and p.call_ms(10) > p.call_ms(2) > p.t_cond for p in points)
@@ -214,3 +215,23 @@ def test_image_sweep_command_prints_the_fit(tmp_path, capsys):
     with pytest.raises(SystemExit):
         sampler_cost.main(["--image-sweep", "--sweep", "pixels=3"])
     assert "'pixels' is not a FlowModelConfig field" in capsys.readouterr().err
+
+
+def test_image_sweep_costs_a_training_configs_model_beside_the_state_only_one(tmp_path, capsys):
+    cfg = tmp_path / "train.yaml"
+    cfg.write_text(
+        "steps: 10\nmodel:\n  cameras: [top, left_wrist]\n  image_size: 32\n  width: 16\n"
+        "  heads: 2\n  prefix_layers: 1\n  expert_layers: 1\n"
+    )
+    out = tmp_path / "sweep.json"
+    args = ["--image-sweep", "--config", str(cfg), "--sweep", "image_size=16,32"]
+    assert sampler_cost.main([*args, "--calls", "2", "--warmup", "0", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "base (the config)" in text and "the base config (32 image tokens)" in text
+    data = json.loads(out.read_text())
+    assert data["base_point"]["image_tokens"] == 32 and data["base_point"]["pixels"] == 2048
+    assert [p["image_tokens"] for p in data["points"]] == [8, 32]
+    cfg.write_text("model:\n  width: 15\n  heads: 2\n")
+    with pytest.raises(SystemExit):
+        sampler_cost.main(["--image-sweep", "--config", str(cfg)])
+    assert "its model section is not a FlowModelConfig" in capsys.readouterr().err
