@@ -264,6 +264,11 @@ def least_squares(features: list, y) -> tuple[list[float], float]:
     if y.ndim != 1 or any(c.shape != y.shape for c in cols):
         raise ValueError(f"features and y must be 1-D of one length, got {[c.shape for c in cols]}")
     design = np.stack(cols, axis=1)
+    if len(y) <= design.shape[1]:
+        raise ValueError(
+            f"a fit of {design.shape[1]} coefficients needs more than {design.shape[1]} points, "
+            f"got {len(y)} (it would pass through them exactly: R^2 = 1 says nothing)"
+        )
     if np.linalg.matrix_rank(design) < design.shape[1]:
         raise ValueError(
             f"the {len(features)} feature(s) and an intercept are not independent over these "

@@ -372,7 +372,7 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
             "t_step_ms": own.t_step,
         }
     tokens = [p.image_tokens for p in points]
-    if len(set(tokens)) >= 2:
+    if len(set(tokens)) >= 2 and len(tokens) >= 3:
         a, b, r2 = fit_line(tokens, [p.t_cond for p in points])
         print(
             f"fit T_cond = a + b * image_tokens: a {a:.3f} ms, b {b * 1000:.2f} us/token "
@@ -399,8 +399,8 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
                 "c_ms_per_token2": qc,
                 "r2": qr2,
             }
-        except ValueError:
-            pass  # fewer than three distinct token counts
+        except ValueError as e:
+            print(f"(no quadratic fit: {e})")
         try:  # where tokens and pixels vary apart (a keypoint encoder), split the two costs
             (a2, bt, bp), r2p = least_squares(
                 [tokens, [p.pixels for p in points]], [p.t_cond for p in points]
@@ -416,9 +416,9 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
                 "r2": r2p,
             }
         except ValueError:
-            print("(tokens and pixels are proportional here: no separate pixel cost to fit)")
+            print("(tokens and pixels do not vary apart here: no separate pixel cost to fit)")
     else:
-        print("fit: needs two distinct image-token counts")
+        print("fit: needs three points and two distinct image-token counts")
     print(
         f"state-only model (no cameras): T_cond {bare.t_cond:.3f} ms, T_step {bare.t_step:.3f} ms"
     )

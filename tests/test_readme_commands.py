@@ -52,6 +52,16 @@ NOT_RUN = {
     ),
     "rtvla report RUN_DIR": "needs a run directory (tests/test_report.py)",
     "rtvla calibrate configs/calibrate.yaml": "minutes (tests/test_calibration.py, slow)",
+    # benchmarks/sampler_cost.py at the report's scale and its image sweep
+    "python benchmarks/sampler_cost.py --preset pi05 --device cuda --cuda-graphs": (
+        "needs a GPU (tests/test_sampler_cost.py runs the tiny size and the no-CUDA error)"
+    ),
+    "python benchmarks/sampler_cost.py --preset pi05 --size tiny --calls 5": (
+        "a benchmark (tests/test_sampler_cost.py runs it with 2 calls)"
+    ),
+    "python benchmarks/sampler_cost.py --image-sweep --threads 1": (
+        "a benchmark, ~20 s (tests/test_sampler_cost.py runs a small sweep)"
+    ),
 }
 FAST = {
     "rtvla run configs/demo_kinematic.yaml",

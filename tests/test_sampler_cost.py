@@ -172,6 +172,8 @@ def test_least_squares_splits_token_and_pixel_costs_and_refuses_collinear_featur
     assert r2 > 0.999
     with pytest.raises(ValueError, match="collinear"):  # patches: pixels = 64 tokens
         model_cost.least_squares([tokens, 64 * tokens], t_cond)
+    with pytest.raises(ValueError, match="needs more than 3 points"):  # an exact fit, no test
+        model_cost.least_squares([[1, 2, 4], [1, 4, 16]], [1, 2, 3])
 
 
 def test_sweep_axes_are_flow_config_fields_with_clear_errors():
