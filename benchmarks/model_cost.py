@@ -98,6 +98,9 @@ def _summary(mode: str, times: dict[str, list[float]]) -> CallCost:
     )
 
 
+MODES = ("eager", "static", "cuda graphs")
+
+
 def call_cost(
     model: FlowNet,
     inputs: tuple,
@@ -105,37 +108,24 @@ def call_cost(
     grids: dict[str, Grid],
     rounds: int,
     warmup: int,
-    cuda_graphs: bool = False,
+    mode: str = "eager",
 ) -> tuple[CallCost, float | None]:
     """T_cond (encode), T_step (one velocity), and a whole call (encode + loop) per grid.
 
-    Eager: the plain call. Graphs: a StaticCall captured once, calls replayed (inputs copied
-    into its buffers each call, as a server would). Returns the cost and, with graphs, the
-    largest |difference| between the replayed and the plain call's actions (same noise).
+    "eager": the plain call. "cuda graphs": a StaticCall captured once, calls replayed
+    (inputs copied into its buffers each call, as a server would). "static": the same
+    StaticCall run eagerly (the graph path minus the capture; it runs on a CPU). Returns the
+    cost and, for the static modes, the largest |difference| between its actions and the
+    plain call's (same inputs and noise).
     """
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r} is not one of {MODES}")
     device = noise.device
     sync = synchronizer(device)
     fns: dict[str, Callable[[], object]]
     diff = None
     with torch.no_grad():
-        if cuda_graphs:
-            static = StaticCall(model, inputs, noise, grids)
-            static.capture()
-            fns = {"T_cond": static.encode, "T_step": static.step}
-            for name in grids:
-                fns[name] = lambda n=name: static.call(n, inputs, noise)
-            diff = max(
-                float(
-                    (
-                        static.call(n, inputs, noise).float()
-                        - plain_call(model, inputs, noise, g).float()
-                    )
-                    .abs()
-                    .max()
-                )
-                for n, g in grids.items()
-            )
-        else:
+        if mode == "eager":
             cache = model.encode(*inputs)
             one = torch.ones(noise.shape[0], dtype=torch.float32, device=device)
             fns = {
@@ -144,8 +134,23 @@ def call_cost(
             }
             for name, grid in grids.items():
                 fns[name] = lambda g=grid: plain_call(model, inputs, noise, g)
+        else:
+            static = StaticCall(model, inputs, noise, grids)
+            if mode == "cuda graphs":
+                static.capture()
+            fns = {"T_cond": static.encode, "T_step": static.step}
+            for name in grids:
+                fns[name] = lambda n=name: static.call(n, inputs, noise)
+            diff = max(
+                _max_diff(static.call(n, inputs, noise), plain_call(model, inputs, noise, g))
+                for n, g in grids.items()
+            )
         times = interleaved_times(fns, rounds, warmup, sync)
-    return _summary("cuda graphs" if cuda_graphs else "eager", times), diff
+    return _summary(mode, times), diff
+
+
+def _max_diff(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a.float() - b.float()).abs().max())
 
 
 # --- T_cond against image tokens (rtvla's own flow model) ----------------------------------------

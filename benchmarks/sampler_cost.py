@@ -254,10 +254,10 @@ def run_preset(args: argparse.Namespace, device: torch.device) -> int:
         f"{work['encode_flop'] / REPORT['T_cond'] / 1e9:.0f} TFLOP/s at this shape"
     )
     costs, diff = [], None
-    for graphs in [False, True] if args.cuda_graphs else [False]:
-        cost, d = call_cost(model, inputs, noise, grids, args.calls, args.warmup, graphs)
+    for mode in ["eager", "cuda graphs"] if args.cuda_graphs else ["eager"]:
+        cost, d = call_cost(model, inputs, noise, grids, args.calls, args.warmup, mode)
         costs.append(cost)
-        diff = d if graphs else diff
+        diff = d if d is not None else diff
     print_table(costs)
     if diff is not None:
         print(f"graph replay vs eager call, same noise: max |actions difference| {diff:.3g}")

@@ -109,6 +109,19 @@ def test_static_call_equals_the_plain_call_and_rereads_its_buffers():
         static.call("euler5")
 
 
+def test_the_graph_timing_path_runs_eagerly_on_static_buffers():
+    """call_cost's graph path minus the capture: same numbers as the plain call, all timed."""
+    model, inputs, noise = tiny()
+    cost, diff = model_cost.call_cost(model, inputs, noise, grids(), 2, 0, mode="static")
+    assert diff == 0.0
+    assert cost.mode == "static" and set(cost.median) == {"T_cond", "T_step", *grids()}
+    assert cost.median["euler10"] > cost.median["T_step"] > 0
+    eager, none = model_cost.call_cost(model, inputs, noise, grids(), 2, 0)
+    assert eager.mode == "eager" and none is None
+    with pytest.raises(ValueError, match="mode 'graph' is not one of"):
+        model_cost.call_cost(model, inputs, noise, grids(), 2, 0, mode="graph")
+
+
 def test_copy_into_refuses_a_mismatched_tree():
     dst = [(torch.zeros(2, 3), torch.zeros(2))]
     with pytest.raises(ValueError, match=r"static buffer \(2, 3\) cannot take a tensor \(3, 3\)"):
@@ -122,6 +135,8 @@ def test_cuda_graphs_without_cuda_is_a_clear_error(capsys):
     model, inputs, noise = tiny()
     with pytest.raises(CudaGraphsUnavailable, match=r"torch.cuda.is_available\(\) is False"):
         StaticCall(model, inputs, noise, grids()).capture()
+    with pytest.raises(CudaGraphsUnavailable):
+        model_cost.call_cost(model, inputs, noise, grids(), 1, 0, mode="cuda graphs")
     with pytest.raises(SystemExit) as e:
         sampler_cost.main(["--preset", "pi05", "--size", "tiny", "--cuda-graphs"])
     assert e.value.code == 2
