@@ -345,7 +345,11 @@ class WindowSampler:
             raise ValueError("every selected episode is empty")
         self.raw_state = torch.from_numpy(np.concatenate(states))
         self.raw_action = torch.from_numpy(np.concatenate(actions))
-        self.images = {c: torch.cat(v) for c, v in images.items()}
+        # one camera at a time, each list freed as soon as it is joined: the peak is the frames
+        # plus one camera's copy, not twice all frames (GBs for 128-px camera datasets)
+        self.images = {}
+        for cam in list(images):
+            self.images[cam] = torch.cat(images.pop(cam))
         self.raw_aux = torch.from_numpy(np.concatenate(aux_parts)) if aux_parts else None
         self.aux_stats = None
         if self.raw_aux is not None:
