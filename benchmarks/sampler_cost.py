@@ -253,9 +253,16 @@ def run_preset(args: argparse.Namespace, device: torch.device) -> int:
         f"of weights; the report's T_cond {REPORT['T_cond']} ms would be "
         f"{work['encode_flop'] / REPORT['T_cond'] / 1e9:.0f} TFLOP/s at this shape"
     )
-    costs, diff = [], None
+    costs, diff, failure = [], None, None
     for mode in ["eager", "cuda graphs"] if args.cuda_graphs else ["eager"]:
-        cost, d = call_cost(model, inputs, noise, grids, args.calls, args.warmup, mode)
+        try:
+            cost, d = call_cost(model, inputs, noise, grids, args.calls, args.warmup, mode)
+        except RuntimeError as e:  # a capture that fails still leaves the eager figures
+            if mode == "eager":
+                raise
+            failure = f"{type(e).__name__}: {e}"
+            print(f"cuda graphs failed ({failure}); the eager figures stand")
+            continue
         costs.append(cost)
         diff = d if d is not None else diff
     print_table(costs)
@@ -277,9 +284,10 @@ def run_preset(args: argparse.Namespace, device: torch.device) -> int:
                 "rows_ms": [c.row() for c in costs],
                 "report_ms": REPORT,
                 "graph_vs_eager_max_abs_diff": diff,
+                "cuda_graphs_failure": failure,
             },
         )
-    return 0
+    return 1 if failure else 0
 
 
 def print_table(costs: list) -> None:
