@@ -12,9 +12,12 @@ Timing needs the shapes, not the training, so this is pi0.5's compute graph writ
   pi0.5's adaRMS time conditioning (scale, shift, gate per norm) from the flow time t and the
   target time s (SnapFlow's two-time input, which the two-stage sampler needs).
 
-Facts from openpi's `gemma.get_config` / `siglip` (read, not copied). Not modelled: prompt
-padding masks (the prompt is all valid), the state as discretized text tokens (part of the
-~48 prompt tokens), LoRA. `encode` / `velocity` mirror rtvla.model.FlowPolicyModel's contract.
+Facts from openpi's `gemma.get_config` / `siglip` (read, not copied). Not modelled: resizing
+the cameras' frames to 224x224 (the report's T_cond includes it; inputs here are 224x224
+uint8 already), prompt padding masks (the prompt is all valid), the state as discretized text
+tokens (part of the ~48 prompt tokens), LoRA. The last prefix layer's MLP is skipped: its
+output feeds nothing (under jit XLA drops it too). `encode` / `velocity` mirror
+rtvla.model.FlowPolicyModel's contract.
 """
 
 from __future__ import annotations
