@@ -243,7 +243,8 @@ def prefix_length(model: FlowPolicyModel, inputs: PrefixInputs) -> int:
 @dataclass
 class SweepPoint:
     """One model of the sweep: its config, what the sweep set, its counted image tokens and
-    pixels, and median (p10, p90) ms of `encode` (T_cond) and of one `velocity` (T_step)."""
+    pixels, and ms of `encode` (T_cond) and of one `velocity` (T_step) by the sweep's
+    statistic (`STATS`), with T_cond's p10 and p90."""
 
     config: FlowModelConfig
     update: dict
@@ -298,12 +299,22 @@ def image_pixels(config: FlowModelConfig) -> int:
     return sum(_camera_size(config, cam) ** 2 for cam in config.cameras)
 
 
+# how the rounds of one measurement become its figure: the median, or on a machine that
+# throttles some rounds (a shared VM: a bimodal spread), a low percentile or the minimum
+STATS = {
+    "median": statistics.median,
+    "p10": lambda v: float(np.percentile(v, 10)),
+    "min": min,
+}
+
+
 def cond_sweep(
     base: FlowModelConfig,
     axes: list[tuple[str, list]],
     rounds: int,
     warmup: int,
     device: torch.device | str = "cpu",
+    stat: str = "median",
 ) -> tuple[list[SweepPoint], SweepPoint, SweepPoint | None]:
     """T_cond and T_step of every sweep point, of the state-only model and of `base` itself
     (when it has cameras: the policy being costed), interleaved. Returns (points, state-only,
@@ -312,6 +323,9 @@ def cond_sweep(
     Image tokens are counted, not assumed: the point's prefix length minus the state-only
     model's, so an image encoder added later (keypoints: one token per keypoint) is counted
     right without a formula here."""
+    if stat not in STATS:
+        raise ValueError(f"stat {stat!r} is not one of {sorted(STATS)}")
+    figure = STATS[stat]
     device = torch.device(device)
     configs = sweep_configs(base, axes)
     names = [f for f, _ in axes]
@@ -340,10 +354,10 @@ def cond_sweep(
             update,
             tokens[k],
             image_pixels(c),
-            statistics.median(times[f"cond{k}"]),
+            float(figure(times[f"cond{k}"])),
             float(np.percentile(times[f"cond{k}"], 10)),
             float(np.percentile(times[f"cond{k}"], 90)),
-            statistics.median(times[f"step{k}"]),
+            float(figure(times[f"step{k}"])),
         )
         for k, (c, update) in enumerate(entries)
     ]

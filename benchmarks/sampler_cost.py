@@ -52,6 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the helper modules b
 import pi05_shape
 from model_cost import (
     CAMERA_NAMES,
+    STATS,
     call_cost,
     cond_sweep,
     fit_line,
@@ -178,6 +179,13 @@ def parser() -> argparse.ArgumentParser:
         help="with --image-sweep: the base model from a training config's model: section "
         "(or use --checkpoint); the base itself is timed too when it has cameras",
     )
+    ap.add_argument(
+        "--stat",
+        choices=sorted(STATS),
+        default="median",
+        help="with --image-sweep: each point's figure over its rounds (p10 or min where a "
+        "shared machine throttles some rounds)",
+    )
     ap.add_argument("--json", help="also write the figures to this JSON file")
     return ap
 
@@ -191,8 +199,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--preset and --image-sweep are separate benchmarks: give one")
     if args.cuda_graphs and not args.preset:
         ap.error("--cuda-graphs times the model-level call: use it with --preset pi05")
-    if (args.sweep or args.set or args.config) and not args.image_sweep:
-        ap.error("--sweep, --set and --config shape the image sweep: use them with --image-sweep")
+    if (args.sweep or args.set or args.config or args.stat != "median") and not args.image_sweep:
+        ap.error(
+            "--sweep, --set, --config and --stat shape the image sweep: use them with --image-sweep"
+        )
     try:
         device = torch.device(args.device)
     except RuntimeError as e:
@@ -334,7 +344,7 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
     if args.set:
         base = sweep_configs(base, [(f, vals[:1]) for f, vals in map(parse_axis, args.set)])[0]
     axes = [parse_axis(a) for a in (args.sweep or DEFAULT_SWEEP)]
-    points, bare, own = cond_sweep(base, axes, args.calls, args.warmup, device)
+    points, bare, own = cond_sweep(base, axes, args.calls, args.warmup, device, args.stat)
     print(
         f"T_cond of rtvla's flow model (random weights, {device}, threads "
         f"{torch.get_num_threads()}, {args.calls} rounds): width {base.width}, "
@@ -346,7 +356,7 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
     w = max(len(x) for x in [*labels, "base (the config)"]) + 2
     print(
         f"{'point':<{w}}{'tokens':>7}{'pixels':>8}{'T_cond':>9}{'p10':>8}{'p90':>8}"
-        f"{'T_step':>8}{'T(10)':>9}{'T(2)':>8}   (ms; T(N) = T_cond + N T_step)"
+        f"{'T_step':>8}{'T(10)':>9}{'T(2)':>8}   (ms, {args.stat}; T(N) = T_cond + N T_step)"
     )
     rows = [("state only", bare), *([("base (the config)", own)] if own else [])]
     for label, p in [*rows, *zip(labels, points, strict=True)]:
@@ -359,6 +369,7 @@ def run_sweep(args: argparse.Namespace, device: torch.device) -> int:
         "device": str(device),
         "threads": torch.get_num_threads(),
         "rounds": args.calls,
+        "stat": args.stat,
         "base": base.model_dump(),
         "points": [
             {

@@ -210,13 +210,16 @@ def test_sweep_axes_are_flow_config_fields_with_clear_errors():
 def test_image_sweep_counts_tokens_and_times_the_state_only_model():
     base = FlowModelConfig(width=16, heads=2, prefix_layers=1, expert_layers=1, prompt_tokens=8)
     axes = [model_cost.parse_axis("cameras=1,2"), model_cost.parse_axis("image_size=16,32")]
-    points, bare, own = model_cost.cond_sweep(base, axes, rounds=2, warmup=0)
+    points, bare, own = model_cost.cond_sweep(base, axes, rounds=3, warmup=0, stat="min")
     assert own is None  # the base has no cameras: only the sweep and the state-only model
     assert [p.image_tokens for p in points] == [4, 16, 8, 32]  # cameras x (size / 8)^2
     assert [p.pixels for p in points] == [256, 1024, 512, 2048]
     assert all(p.t_step > 0 and p.call_ms(10) > p.call_ms(2) > p.t_cond for p in points)
     assert bare.image_tokens == 0 and bare.config.cameras == []
-    assert all(p.t_cond > 0 for p in [*points, bare])
+    assert all(p.p90 >= p.t_cond > 0 for p in [*points, bare])  # the min of the rounds
+    assert all(p.t_cond <= p.p10 for p in points)
+    with pytest.raises(ValueError, match="stat 'mean' is not one of"):
+        model_cost.cond_sweep(base, axes, rounds=1, warmup=0, stat="mean")
     assert points[3].update == {"cameras": ["top", "left_wrist"], "image_size": 32}
 
 
@@ -245,6 +248,7 @@ def test_image_sweep_costs_a_training_configs_model_beside_the_state_only_one(tm
     assert sampler_cost.main([*args, "--calls", "2", "--warmup", "0", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "base (the config)" in text and "the base config (32 image tokens)" in text
+    assert "(ms, median;" in text
     data = json.loads(out.read_text())
     assert data["base_point"]["image_tokens"] == 32 and data["base_point"]["pixels"] == 2048
     assert [p["image_tokens"] for p in data["points"]] == [8, 32]
