@@ -59,8 +59,12 @@ NOT_RUN = {
     "python benchmarks/sampler_cost.py --preset pi05 --size tiny --calls 5": (
         "a benchmark (tests/test_sampler_cost.py runs it with 2 calls)"
     ),
-    "python benchmarks/sampler_cost.py --image-sweep --threads 1": (
+    "python benchmarks/sampler_cost.py --image-sweep --threads 1 --calls 30 --stat p10": (
         "a benchmark, ~20 s (tests/test_sampler_cost.py runs a small sweep)"
+    ),
+    "python benchmarks/sampler_cost.py --image-sweep --threads 1 --calls 30 --stat p10 --config "
+    "configs/train_cameras_transfer_cube.yaml --sweep cameras=1,2,3 --sweep keypoints=8,16,32,64": (
+        "a benchmark, ~20 s (tests/test_sampler_cost.py runs --config on a small training config)"
     ),
 }
 FAST = {
