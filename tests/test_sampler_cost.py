@@ -57,10 +57,16 @@ def tiny(dtype=torch.float32):
     return model, inputs, noise
 
 
-def test_full_preset_has_pi05s_parameter_counts():
+@pytest.fixture(scope="module")
+def full_on_meta():
+    """pi0.5's full size on the meta device: shapes and counts, no memory, no arithmetic."""
+    return pi05_shape.build("full", "meta")
+
+
+def test_full_preset_has_pi05s_parameter_counts(full_on_meta):
     """Built on the meta device (no memory): SigLIP So400m ~0.4 B, Gemma 2B ~2.5 B with its
     257k embedding, the ~300 M expert (plus pi0.5's adaRMS modulation), 3.35 B in all."""
-    counts = pi05_shape.build("full", "meta").parameter_counts()
+    counts = full_on_meta.parameter_counts()
     m = {k: v / 1e6 for k, v in counts.items()}
     assert 400 < m["vision"] < 430
     assert 2450 < m["prefix"] < 2550 and 520 < m["prefix_embedding"] < 530
@@ -75,6 +81,21 @@ def test_full_preset_has_pi05s_parameter_counts():
     assert 3.8e12 < work["encode_flop"] < 4.2e12
     assert 3.1e10 < work["step_flop"] < 4.0e10  # 2 x 315 M x 50 + attention over 866 keys
     assert work["step_weight_bytes"] == pytest.approx(2 * counts["expert"], rel=0.01)
+
+
+def test_the_full_size_call_runs_on_the_meta_device(full_on_meta):
+    """Shapes at pi0.5's scale without the memory: encode's per-layer multi-query cache over
+    816 prefix tokens, the expert's velocity and the static-buffer call for both samplers."""
+    model = full_on_meta
+    images = torch.empty(1, 3, 3, 224, 224, dtype=torch.uint8, device="meta")
+    prompt = torch.empty(1, 48, dtype=torch.long, device="meta")
+    cache = model.encode(images, prompt)
+    assert len(cache) == 18 and all(k.shape == v.shape == (1, 1, 816, 256) for k, v in cache)
+    noise = torch.empty(1, 50, 32, dtype=torch.bfloat16, device="meta")
+    static = StaticCall(model, (images, prompt), noise, grids())
+    for name in grids():
+        out = static.call(name)
+        assert out.shape == (1, 50, 32) and out.dtype == torch.bfloat16, name
 
 
 def test_tiny_preset_runs_both_samplers_in_bf16():
