@@ -114,7 +114,7 @@ class Replayable:
         self.fn = fn
         self.graph: torch.cuda.CUDAGraph | None = None
 
-    def capture(self, device: torch.device | str, warmup: int = 3, pool=None) -> None:
+    def capture(self, device: torch.device | str, warmup: int = 3) -> None:
         """Warm up on a side stream (lazy cuBLAS/attention setup happens outside the capture),
         then record one run into a graph."""
         require_cuda(device)
@@ -125,7 +125,7 @@ class Replayable:
                 self.fn()
         torch.cuda.current_stream(device).wait_stream(side)
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph, pool=pool):
+        with torch.cuda.graph(graph):
             self.fn()
         self.graph = graph
 
@@ -206,12 +206,8 @@ class StaticCall:
             self.step.capture(self.device, warmup)
         self.captured = True
 
-    def load(self, inputs: tuple, noise: torch.Tensor) -> None:
-        copy_into(self.inputs, tuple(inputs))
-        self.noise.copy_(noise)
-
     def call(self, name: str, inputs: tuple | None = None, noise: torch.Tensor | None = None):
-        """One policy call with sampler `name` (inputs and noise default to those loaded)."""
+        """One policy call with sampler `name` (inputs and noise default to the buffers' last)."""
         if name not in self.loops:
             raise KeyError(f"no sampler {name!r} in this call (have {sorted(self.loops)})")
         with torch.no_grad():

@@ -154,8 +154,10 @@ def test_copy_into_refuses_a_mismatched_tree():
 @no_cuda
 def test_cuda_graphs_without_cuda_is_a_clear_error(capsys):
     model, inputs, noise = tiny()
+    static = StaticCall(model, inputs, noise, grids())
     with pytest.raises(CudaGraphsUnavailable, match=r"torch.cuda.is_available\(\) is False"):
-        StaticCall(model, inputs, noise, grids()).capture()
+        static.capture()
+    assert not static.captured and static.encode.graph is None
     with pytest.raises(CudaGraphsUnavailable):
         model_cost.call_cost(model, inputs, noise, grids(), 1, 0, mode="cuda graphs")
     with pytest.raises(SystemExit) as e:
