@@ -17,6 +17,10 @@ the shortcut term's share of the two-stage loss over training (lambda x shortcut
 (first-stage loss + lambda x shortcut loss), per quarter of the run), and the velocity field
 (r_k, theta_k of 10-NFE Euler) of each multimodal model beside the shipped unimodal
 transfer-cube checkpoint's (--unimodal-checkpoint/--unimodal-dataset; skipped without them).
+Mode coverage and the energy distance are measured twice: on evenly spaced frames, and on the
+first --start-frames frames of every held-out episode, where both arms are still at rest and
+the state does not yet tell which arm goes first (later, the moving arm shows the mode: the
+model follows it). --reuse-reports prints the saved reports instead of evaluating again.
 
     python benchmarks/two_stage_multimodal.py --episodes 40 --steps 1000      # ~10 min, 2 cores
     python benchmarks/two_stage_multimodal.py --finetune-steps 1000   # + fine-tuned from FM
@@ -142,6 +146,76 @@ def evaluate(args: argparse.Namespace, dataset: Path, ckpt: Path, name: str) -> 
     return result.report
 
 
+def evaluate_start(args: argparse.Namespace, dataset: Path, ckpt: Path, name: str) -> dict:
+    """Mode coverage and energy distance on the first `--start-frames` frames of every held-out
+    episode: there both arms are still at rest, the state does not yet tell the mode, and a
+    faithful sampler must land on either (later frames show the mode in the state)."""
+    raw = yaml.safe_load(Path(OFFLINE).read_text())
+    raw.update(
+        name=f"{name} episode start",
+        checkpoint=str(ckpt),
+        dataset=str(dataset),
+        windows=None,
+        start_frames=args.start_frames,
+        out_dir=str(args.out / f"offline_start_{name}"),
+        progress=False,
+        torch_threads=1,
+    )
+    raw["velocity_field"]["enabled"] = False
+    raw["integration"]["enabled"] = False
+    raw["modes"].update(windows=10_000, draws=args.start_draws)
+    raw["distance"].update(windows=10_000, draws=args.start_draws, references=args.dist_references)
+    result = OfflineEvaluator(OfflineConfig.model_validate(raw)).run()
+    print(format_table(result.report))
+    return result.report
+
+
+def cached(path: Path, names: list[str], make) -> dict[str, dict]:
+    """Reports from `path` when it holds every model's (--reuse-reports), else evaluated."""
+    if path.exists():
+        old = json.loads(path.read_text())
+        if set(names) <= set(old):
+            print(f"reports: reusing {path}")
+            return {n: old[n] for n in names}
+    reports = {n: make(n) for n in names}
+    path.write_text(json.dumps(json_safe(reports), indent=2) + "\n")
+    return reports
+
+
+def start_summary(reports: dict[str, dict]) -> str:
+    lines = ["", "=== at episode start (the mode is not yet in the state) ==="]
+    for name, rep in reports.items():
+        cov, ed = rep["mode_coverage"], rep["distance"]
+        keys = [k for k in ("euler10", "two_stage", "euler2", "two_stage local-v")]
+        lines.append(
+            f"{name}: mode coverage over {cov['frames']} frames x {cov['draws']} draws "
+            f"(data freq {cov['data_freq']}): "
+            + ", ".join(
+                f"{k} covered {cov['samplers'][k]['covered']:.3f} on-mode "
+                f"{cov['samplers'][k]['on_mode']:.3f} freq {cov['samplers'][k]['sampled_freq']}"
+                for k in keys
+            )
+        )
+        c10, cts, c2 = (cov["samplers"][k]["covered"] for k in ("euler10", "two_stage", "euler2"))
+        if c10 > 0:
+            within = abs(cts - c10) <= TARGET_COVERAGE * c10
+            short = c2 < c10 * (1 - TARGET_COVERAGE)
+            lines.append(
+                f"{name}: two-stage coverage {'within' if within else 'not within'} 10% of "
+                f"Euler-10's ({cts:.3f} vs {c10:.3f}); Euler-2 {c2:.3f} "
+                f"({'short' if short else 'not short'} of it)"
+            )
+        else:
+            lines.append(f"{name}: Euler-10 covers no frame: the coverage target is n/a")
+        lines.append(
+            f"{name}: energy distance over {ed['windows']} frames: "
+            + ", ".join(
+                f"{k} {ed['samplers'][k]['mean']:.4f}" for k in [*keys, "demo mean (collapsed)"]
+            )
+        )
+    return "\n".join(lines)
+
+
 def unimodal_field(args: argparse.Namespace) -> dict | None:
     """The velocity field of the shipped unimodal checkpoint on its own held-out data (the
     same 10-NFE Euler analysis, 32 windows), or None when either is missing."""
@@ -239,6 +313,15 @@ def main(argv: list[str] | None = None) -> int:
         default=Path("checkpoints/default/transfer_cube_state.pt"),
     )
     p.add_argument("--unimodal-dataset", type=Path, default=Path("data/transfer_cube_default"))
+    p.add_argument(
+        "--start-frames", type=int, default=4, help="first frames per held-out episode (0: off)"
+    )
+    p.add_argument("--start-draws", type=int, default=16, help="noise draws per start frame")
+    p.add_argument(
+        "--reuse-reports",
+        action="store_true",
+        help="print the saved reports.json / reports_start.json instead of evaluating again",
+    )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -254,9 +337,21 @@ def main(argv: list[str] | None = None) -> int:
         ckpts["TS-finetuned"] = train(args, dataset, "ts_finetune", "two_stage", k, base)
         ckpts["FM-finetuned"] = train(args, dataset, "fm_finetune", "flow_matching", k, base)
     shares = {name: shortcut_share(Path(c).parent) for name, c in ckpts.items()}
-    reports = {name: evaluate(args, dataset, c, name) for name, c in ckpts.items()}
-    (args.out / "reports.json").write_text(json.dumps(json_safe(reports), indent=2) + "\n")
+    names = list(ckpts)
+    if not args.reuse_reports:
+        for f in ("reports.json", "reports_start.json"):
+            (args.out / f).unlink(missing_ok=True)
+    reports = cached(
+        args.out / "reports.json", names, lambda n: evaluate(args, dataset, ckpts[n], n)
+    )
     print(summary(reports, shares))
+    if args.start_frames:
+        starts = cached(
+            args.out / "reports_start.json",
+            names,
+            lambda n: evaluate_start(args, dataset, ckpts[n], n),
+        )
+        print(start_summary(starts))
     fields = {f"{name} (multimodal insertion)": r["velocity_field"] for name, r in reports.items()}
     unimodal = unimodal_field(args)
     if unimodal is not None:

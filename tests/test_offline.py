@@ -214,6 +214,14 @@ def test_episode_and_window_selection():
     w = select_windows({3: 4, 5: 2}, None)
     assert w == [(3, 0), (3, 1), (3, 2), (3, 3), (5, 0), (5, 1)]
     assert select_windows({3: 4, 5: 2}, 3) == [(3, 0), (3, 2), (5, 1)]
+    # the first frames of every episode (a multimodal expert's mode is not yet in the state)
+    assert select_windows({3: 4, 5: 2}, 3, start_frames=3) == [
+        (3, 0),
+        (3, 1),
+        (3, 2),
+        (5, 0),
+        (5, 1),
+    ]
 
 
 def test_config_errors_name_the_problem():

@@ -239,6 +239,13 @@ def test_offline_reports_the_energy_distance_per_sampler(bimodal_setup, capsys):
     assert set(rows) == want  # the Euler-40 check is no sampler
     for m in rows.values():
         assert len(m["per_frame"]) == 3 and all(math.isfinite(v) for v in m["per_frame"])
+    # the first frames of each held-out episode instead of evenly spaced ones
+    start = _yaml(root, ckpt, distance=distance, start_frames=2, windows=None)
+    assert main(["offline", start]) == 0
+    report = json.loads((root / "out" / "offline.json").read_text())
+    assert report["start_frames"] == 2 and report["windows"] == 4  # 2 held-out episodes
+    assert report["distance"]["windows"] == 3 and report["mode_coverage"]["draws"] == 4
+    capsys.readouterr()
     # six episodes, each frame's own left out: five others, 6 references are too many
     path = _yaml(root, ckpt, distance={**distance, "references": 6})
     assert main(["offline", path]) != 0

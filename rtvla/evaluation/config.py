@@ -76,6 +76,12 @@ class OfflineConfig(Strict):
     windows: int | None = Field(
         256, ge=1, description="evenly spaced frames over the held-out episodes (None: all)"
     )
+    start_frames: int | None = Field(
+        None,
+        ge=1,
+        description="evaluate the first N frames of every held-out episode instead of `windows` "
+        "evenly spaced ones (where a multimodal expert's mode is not yet visible in the state)",
+    )
     actions_per_window: int = Field(
         1, ge=1, description="chunk actions compared per frame (1: the report's chunk[0])"
     )

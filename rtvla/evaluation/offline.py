@@ -120,8 +120,13 @@ def select_episodes(
     return available[-n:], f"last {n} ({how})"
 
 
-def select_windows(lengths: dict[int, int], count: int | None) -> list[tuple[int, int]]:
-    """(episode, frame) pairs, evenly spaced over all frames of the episodes (all if None)."""
+def select_windows(
+    lengths: dict[int, int], count: int | None, start_frames: int | None = None
+) -> list[tuple[int, int]]:
+    """(episode, frame) pairs, evenly spaced over all frames of the episodes (all if None);
+    with `start_frames`, the first that many frames of every episode instead."""
+    if start_frames is not None:
+        return [(ep, t) for ep, n in lengths.items() for t in range(min(start_frames, n))]
     frames = [(ep, t) for ep, n in lengths.items() for t in range(n)]
     if not frames:
         raise ValueError("the selected episodes have no frames")
@@ -185,7 +190,9 @@ class OfflineEvaluator:
             c, dataset.episode_indices, ckpt.train_config, ckpt.held_out_episodes
         )
         lengths = dict(zip(dataset.episode_indices, dataset.lengths.tolist(), strict=True))
-        self.windows = select_windows({e: int(lengths[e]) for e in self.episodes}, c.windows)
+        self.windows = select_windows(
+            {e: int(lengths[e]) for e in self.episodes}, c.windows, c.start_frames
+        )
         spec = PolicySpec(
             action_dim=action_dim,
             state_dim=state_dim,
@@ -449,6 +456,7 @@ class OfflineEvaluator:
             "episodes": self.episodes,
             "episode_selection": self.episode_selection,
             "windows": len(self.windows),
+            "start_frames": c.start_frames,
             "compared_actions": int(ref.shape[0]),
             "actions_per_window": c.actions_per_window,
             "seed": c.seed,
