@@ -186,7 +186,7 @@ def start_summary(reports: dict[str, dict]) -> str:
     lines = ["", "=== at episode start (the mode is not yet in the state) ==="]
     for name, rep in reports.items():
         cov, ed = rep["mode_coverage"], rep["distance"]
-        keys = [k for k in ("euler10", "two_stage", "euler2", "two_stage local-v")]
+        keys = [k for k in ("euler10", "two_stage", "euler2") if k in cov["samplers"]]
         lines.append(
             f"{name}: mode coverage over {cov['frames']} frames x {cov['draws']} draws "
             f"(data freq {cov['data_freq']}): "
