@@ -40,6 +40,19 @@ NOT_RUN = {
         "needs the multimodal checkpoint (tests/test_offline_multimodal.py runs the analyses)"
     ),
     "python benchmarks/two_stage_multimodal.py": "a benchmark that collects and trains",
+    "python benchmarks/two_stage_multimodal.py --episodes 60 --val-episodes 8 --steps 5000 "
+    "--finetune-steps 2500 --out runs/two_stage_multimodal_long": (
+        "the measured run (65 min; tests/test_offline_multimodal.py runs its analyses)"
+    ),
+    "python benchmarks/closed_loop_success.py --config configs/demo_multimodal_insertion.yaml "
+    "--checkpoint runs/two_stage_multimodal_long/ts_finetune/model.pt --conditions default "
+    "--samplers two_stage euler10 euler2 --jobs 1": (
+        "needs that run's checkpoint; 150 closed-loop episodes"
+    ),
+    "python benchmarks/sampler_cost.py --checkpoint "
+    "runs/two_stage_multimodal_long/ts_finetune/model.pt --threads 1 --calls 200": (
+        "needs that run's checkpoint (tests/test_sampler_cost.py runs the benchmark)"
+    ),
     # the evaluation section (tests/test_eval_harness.py runs tiny evals end to end)
     "rtvla eval configs/eval_paper.yaml": "the full comparison (270 trials, ~10 min)",
     "rtvla eval configs/eval_paper.yaml --set trials=1": "27 trials (test_eval_harness: tiny)",
