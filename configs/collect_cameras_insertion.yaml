@@ -2,7 +2,7 @@
 # scripted expert, three 128x128 cameras at 30 fps, the latency chain off, 50 Hz, virtual
 # time. privileged: true records the object poses as observation.environment_state, the
 # auxiliary pose head's training target; the policy never receives them as an input.
-#   rtvla collect configs/collect_cameras_insertion.yaml --episodes N --out data/cameras_insertion
+#   rtvla collect configs/collect_cameras_insertion.yaml --episodes 120 --out data/cameras_insertion
 name: collect_cameras_insertion
 seed: 0
 duration_s: null

@@ -2,7 +2,7 @@
 # scripted expert, three 128x128 cameras at 30 fps, the latency chain off, 50 Hz, virtual
 # time. privileged: true records the object poses as observation.environment_state, the
 # auxiliary pose head's training target; the policy never receives them as an input.
-#   rtvla collect configs/collect_cameras_transfer_cube.yaml --episodes N --out data/cameras_transfer_cube
+#   rtvla collect configs/collect_cameras_transfer_cube.yaml --episodes 240 --out data/cameras_transfer_cube
 name: collect_cameras_transfer_cube
 seed: 0
 duration_s: null

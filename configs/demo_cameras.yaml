@@ -1,7 +1,7 @@
-# The camera checkpoint beside the default: the MuJoCo ALOHA robot on transfer_cube driven by
-# a flow policy that sees the joint state and three 64x64 cameras (no object poses), trained
-# the same way as the default (checkpoints/default/README.md); synchronous execution, Euler
-# with 10 steps, the latency chain off, virtual clock:
+# The camera-only policy: the MuJoCo ALOHA robot on transfer_cube driven by a flow policy that
+# sees the joint state and three 128x128 cameras (no object poses, no episode time), keypoint
+# image encoder (checkpoints/default/README.md); synchronous execution, Euler with 10 steps,
+# the latency chain off, virtual clock:
 #   rtvla run configs/demo_cameras.yaml
 name: demo_cameras
 seed: 0
@@ -20,8 +20,8 @@ robot:
     conditions: [small_purple, large_pink, medium_red]
     time_limit_s: 10
     cameras: [top, left_wrist, right_wrist]
-    width: 64
-    height: 64
+    width: 128
+    height: 128
     fps: 30
     latency:
       camera_offset: {kind: "off"}

@@ -4,7 +4,7 @@
 # a training-only auxiliary head that regresses the object poses (recorded by the collect
 # config's privileged: true) from the keypoints. Trained with the two-stage objective from
 # scratch, so it serves both Euler-N and the two-stage sampler.
-#   rtvla collect configs/collect_cameras_insertion.yaml --episodes N --out data/cameras_insertion
+#   rtvla collect configs/collect_cameras_insertion.yaml --episodes 120 --out data/cameras_insertion
 #   rtvla train configs/train_cameras_insertion.yaml
 name: train_cameras_insertion
 seed: 0

@@ -177,7 +177,13 @@ def test_train_cli_reports_bad_config(tmp_path, capsys):
 
 
 def test_shipped_train_configs_validate():
-    for name in ("train_state", "train_images", "train_state_finetune"):
+    for name in (
+        "train_state",
+        "train_images",
+        "train_state_finetune",
+        "train_cameras_transfer_cube",
+        "train_cameras_insertion",
+    ):
         with open(f"configs/{name}.yaml") as f:
             TrainConfig.model_validate(yaml.safe_load(f))
 
