@@ -55,6 +55,7 @@ NOT_RUN = {
     ),
     # the evaluation section (tests/test_eval_harness.py runs tiny evals end to end)
     "rtvla eval configs/eval_paper.yaml": "the full comparison (270 trials, ~10 min)",
+    "rtvla eval configs/eval_cameras.yaml": "200 camera trials (~20 min; test_eval_harness: tiny)",
     "rtvla eval configs/eval_paper.yaml --set trials=1": "27 trials (test_eval_harness: tiny)",
     "rtvla eval configs/eval_paper.yaml --out runs/eval/eval_paper_timing --no-figures": (
         "the full comparison (270 trials, ~10 min)"
