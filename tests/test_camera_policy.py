@@ -17,6 +17,7 @@ from rtvla.training.config import TrainConfig
 from rtvla.training.synthetic import generate_episodes
 from rtvla.training.trainer import Trainer
 from tests.flow_util import one_torch_thread, tiny_config  # noqa: F401
+from tests.test_training import small_config
 
 
 def keypoint_config(**overrides) -> FlowModelConfig:
@@ -101,10 +102,8 @@ def test_bad_image_configs_are_named(overrides, message):
 
 
 def camera_train_config(out, steps=120, **extra) -> TrainConfig:
-    raw = {
-        "out_dir": str(out),
-        "steps": steps,
-        "batch_size": 16,
+    """test_training's small run with a keypoint camera model, augmentation and the head."""
+    settings = {
         "dataset": {
             "kind": "generated",
             "generated": {"episodes": 8, "length": 40, "image_size": 32},
@@ -113,16 +112,12 @@ def camera_train_config(out, steps=120, **extra) -> TrainConfig:
         "model": keypoint_config(
             cameras=["top"], camera_sizes={}, image_size=32, aux_dim=2
         ).model_dump(),
-        "objective": {"name": "flow_matching"},
-        "optimizer": {"lr": 2e-3, "end_lr": 2e-4, "warmup_steps": 10},
         "validation": {"every": 60, "windows": 64},
         "augment": {"random_shift": 0.06},
         "auxiliary": {"features": ["observation.environment_state"], "weight": 1.0},
         "checkpoint_every": 60,
-        "progress": False,
     }
-    raw.update(extra)
-    return TrainConfig.model_validate(raw)
+    return small_config(out, "flow_matching", steps, **{**settings, **extra})
 
 
 def dot_episodes():
