@@ -14,6 +14,7 @@ from rtvla.model.prefix import SpatialSoftmax
 from rtvla.policies.flow import FlowParams, FlowPolicy
 from rtvla.training.augment import random_shift
 from rtvla.training.config import TrainConfig
+from rtvla.training.data import WindowSampler
 from rtvla.training.synthetic import generate_episodes
 from rtvla.training.trainer import Trainer
 from tests.flow_util import one_torch_thread, tiny_config  # noqa: F401
@@ -176,3 +177,27 @@ def test_the_pose_is_not_an_input(tmp_path):
     zeroed = infer({"object_poses": np.zeros((1, 7))})
     np.testing.assert_array_equal(real, zeroed)
     assert "object_poses" not in " ".join(policy.required_inputs)
+
+
+def test_episode_start_target_is_the_first_frame_on_every_frame():
+    source = dot_episodes()
+    config = keypoint_config(cameras=["top"], camera_sizes={}, image_size=32, aux_dim=2)
+    args = (source, [0, 1], config, None, ["observation.state"], ["observation.environment_state"])
+    per_frame = WindowSampler(*args)
+    at_start = WindowSampler(*args, aux_target="episode_start")
+    first = [source.episode(i)["observation.environment_state"][0] for i in (0, 1)]
+    np.testing.assert_allclose(at_start.raw_aux[:40].numpy(), np.repeat(first[0][None], 40, 0))
+    np.testing.assert_allclose(at_start.raw_aux[40:].numpy(), np.repeat(first[1][None], 40, 0))
+    assert not torch.equal(per_frame.raw_aux, at_start.raw_aux)  # the dot moves
+    with pytest.raises(ValueError, match="aux_target"):
+        WindowSampler(*args, aux_target="last")
+
+
+def test_trainer_passes_the_auxiliary_target_on(tmp_path):
+    aux = {"features": ["observation.environment_state"], "target": "episode_start"}
+    trainer = Trainer(camera_train_config(tmp_path, steps=2, auxiliary=aux), source=dot_episodes())
+    assert trainer.train_data.aux_target == "episode_start"
+    first = dot_episodes().episode(0)["observation.environment_state"][0]
+    np.testing.assert_allclose(trainer.train_data.raw_aux[0].numpy(), first)
+    trainer.run()
+    assert "val_aux_mse" in trainer.validate()

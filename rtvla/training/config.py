@@ -97,6 +97,13 @@ class AuxiliaryConfig(Strict):
         default_factory=lambda: ["observation.environment_state"], min_length=1
     )
     weight: float = Field(1.0, gt=0, description="its loss weight beside the objective's")
+    target: Literal["frame", "episode_start"] = Field(
+        "frame",
+        description="frame: each frame's own value; episode_start: the episode's first-frame "
+        "value on every frame (the objects' initial poses, which the first grasp needs: "
+        "later frames' poses follow from the arms, so per-frame targets let the image "
+        "pathway skip finding the object)",
+    )
 
 
 class TrainConfig(Strict):

@@ -282,9 +282,14 @@ class WindowSampler:
         state_features: Sequence[str] = (STATE,),
         aux_features: Sequence[str] = (),
         aux_stats: AuxStats | None = None,
+        aux_target: str = "frame",
     ) -> None:
         """`aux_features`: per-frame targets of the auxiliary head (normalized with
-        `aux_stats`, fitted to these frames when None); their total size is `config.aux_dim`."""
+        `aux_stats`, fitted to these frames when None); their total size is `config.aux_dim`.
+        `aux_target` "episode_start" gives every frame its episode's first-frame value."""
+        if aux_target not in ("frame", "episode_start"):
+            raise ValueError(f"aux_target must be 'frame' or 'episode_start', got {aux_target!r}")
+        self.aux_target = aux_target
         if not episodes:
             raise ValueError("WindowSampler needs at least one episode")
         self.config = config
@@ -384,6 +389,8 @@ class WindowSampler:
                 f"auxiliary features {self.aux_features} have {aux.shape[1]} values per frame, "
                 f"model.aux_dim is {self.config.aux_dim}"
             )
+        if self.aux_target == "episode_start":
+            aux = np.repeat(aux[:1], n, axis=0)
         return aux
 
     def set_normalizer(self, normalizer: Normalizer) -> None:

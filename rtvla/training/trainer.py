@@ -181,7 +181,10 @@ class Trainer:
         self.held_out_episodes = val_eps
         features = c.dataset.state_features
         aux = c.auxiliary.features if c.auxiliary else ()
-        self.train_data = WindowSampler(self.source, train_eps, c.model, None, features, aux)
+        aux_target = c.auxiliary.target if c.auxiliary else "frame"
+        self.train_data = WindowSampler(
+            self.source, train_eps, c.model, None, features, aux, aux_target=aux_target
+        )
         # an objective may ask for longer windows (VLASH's offset augmentation)
         self.train_data.future_ticks = int(getattr(self.objective, "future_ticks", 0))
         val_data = WindowSampler(
@@ -192,6 +195,7 @@ class Trainer:
             features,
             aux,
             self.train_data.aux_stats,
+            aux_target,
         )
         self.data_fingerprint = hashlib.blake2b(
             (self.train_data.fingerprint + val_data.fingerprint).encode(), digest_size=16
