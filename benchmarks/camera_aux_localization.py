@@ -43,7 +43,13 @@ def main() -> None:
     indices = list(ds.episode_indices)
     train, val = indices[: -args.val_episodes], indices[-args.val_episodes :]
     # the head's target statistics are refitted on the training episodes (no video decoded)
-    poses = np.concatenate([ds.episode(i, keys=[POSE])[POSE] for i in train]).astype(np.float32)
+    # (as in training: with auxiliary.target episode_start, each frame's target is its
+    # episode's first-frame pose)
+    start = (ckpt.train_config.get("auxiliary") or {}).get("target") == "episode_start"
+    episodes = [ds.episode(i, keys=[POSE])[POSE] for i in train]
+    if start:
+        episodes = [np.repeat(p[:1], len(p), axis=0) for p in episodes]
+    poses = np.concatenate(episodes).astype(np.float32)
     stats = AuxStats.fit(torch.from_numpy(poses))
     tokenizer = ByteTokenizer(c.prompt_tokens)
     images = [f"observation.images.{cam}" for cam in c.cameras]
@@ -65,7 +71,7 @@ def main() -> None:
             )
             with torch.no_grad():
                 pred = model.encode(inputs).aux[0] * stats.std + stats.mean
-            true = torch.as_tensor(ep[POSE][f], dtype=torch.float32)
+            true = torch.as_tensor(ep[POSE][0 if start else f], dtype=torch.float32)
             for o in range(len(true) // 7):  # 7 values per object: position, quaternion
                 errors[f].append(
                     100 * float((pred[7 * o : 7 * o + 3] - true[7 * o : 7 * o + 3]).norm())
