@@ -20,7 +20,7 @@ from rtvla.model.checkpoint import load_checkpoint
 from rtvla.model.policy import PrefixInputs
 from rtvla.model.prefix import prepare_images
 from rtvla.model.tokenizer import ByteTokenizer
-from rtvla.training.data import AuxStats
+from rtvla.training.data import AuxStats, auxiliary_values
 
 POSE = "observation.environment_state"
 
@@ -42,14 +42,13 @@ def main() -> None:
     ds = LeRobotDataset(args.dataset or f"data/cameras_{args.task}")
     indices = list(ds.episode_indices)
     train, val = indices[: -args.val_episodes], indices[-args.val_episodes :]
-    # the head's target statistics are refitted on the training episodes (no video decoded)
-    # (as in training: with auxiliary.target episode_start, each frame's target is its
-    # episode's first-frame pose)
-    start = (ckpt.train_config.get("auxiliary") or {}).get("target") == "episode_start"
-    episodes = [ds.episode(i, keys=[POSE])[POSE] for i in train]
-    if start:
-        episodes = [np.repeat(p[:1], len(p), axis=0) for p in episodes]
-    poses = np.concatenate(episodes).astype(np.float32)
+    # the head's target statistics, refitted on the training episodes' targets as training
+    # made them (no video decoded; checkpoints do not store them)
+    target = (ckpt.train_config.get("auxiliary") or {}).get("target", "frame")
+    start = target == "episode_start"
+    poses = np.concatenate(
+        [auxiliary_values(ds.episode(i, keys=[POSE]), [POSE], target) for i in train]
+    )
     stats = AuxStats.fit(torch.from_numpy(poses))
     tokenizer = ByteTokenizer(c.prompt_tokens)
     images = [f"observation.images.{cam}" for cam in c.cameras]

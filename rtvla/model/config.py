@@ -51,8 +51,8 @@ class FlowModelConfig(BaseModel):
         unknown = sorted(set(self.camera_sizes) - set(self.cameras))
         if unknown:
             raise ValueError(f"camera_sizes names cameras not in cameras {self.cameras}: {unknown}")
-        for cam in self.cameras:
-            size = self.camera_size(cam)
+        sizes = {cam: self.camera_size(cam) for cam in self.cameras}
+        for cam, size in sizes.items():
             if size < 8:
                 raise ValueError(f"camera_sizes[{cam!r}] = {size} is below 8 pixels")
             if self.image_encoder == "patches" and size % self.patch_size:
@@ -60,8 +60,7 @@ class FlowModelConfig(BaseModel):
                     f"image size {size} of camera {cam!r} must be a multiple of patch_size "
                     f"{self.patch_size}"
                 )
-        sizes = {self.camera_size(cam) for cam in self.cameras}
-        if self.image_encoder == "patches" and len(sizes) > 1:
+        if self.image_encoder == "patches" and len(set(sizes.values())) > 1:
             raise ValueError(
                 f"camera_sizes {self.camera_sizes}: the patches encoder needs one size for all "
                 "cameras (the keypoints encoder takes a size per camera)"
@@ -74,16 +73,14 @@ class FlowModelConfig(BaseModel):
         """The side in pixels this camera's images are resized to."""
         return self.camera_sizes.get(camera, self.image_size)
 
-    def tokens_of(self, camera: str) -> int:
-        """Prefix tokens one image of `camera` becomes."""
-        if self.image_encoder == "keypoints":
-            return self.keypoints
-        return (self.camera_size(camera) // self.patch_size) ** 2
-
     @property
     def image_tokens(self) -> int:
-        """Image tokens per camera (of the first camera where sizes differ)."""
-        return self.tokens_of(self.cameras[0]) if self.cameras else 0
+        """Prefix tokens one camera image becomes (the patches encoder has one size for all)."""
+        if not self.cameras:
+            return 0
+        if self.image_encoder == "keypoints":
+            return self.keypoints
+        return (self.camera_size(self.cameras[0]) // self.patch_size) ** 2
 
     def differences(self, other: FlowModelConfig) -> list[str]:
         """Human-readable `key: mine != theirs` lines (empty when the shapes agree)."""

@@ -257,6 +257,18 @@ class AuxStats:
         return (values - self.mean) / self.std
 
 
+def auxiliary_values(
+    episode: Mapping[str, Any], features: Sequence[str], target: str = "frame"
+) -> np.ndarray:
+    """(T, A) auxiliary targets of one episode: `features` concatenated per frame, or with
+    `target` "episode_start" the first frame's values on every frame."""
+    n = len(episode[features[0]])
+    aux = np.concatenate(
+        [np.asarray(episode[k], dtype=np.float32).reshape(n, -1) for k in features], axis=1
+    )
+    return np.repeat(aux[:1], n, axis=0) if target == "episode_start" else aux
+
+
 def frame_stats(state: np.ndarray, action: np.ndarray) -> Normalizer:
     """Mean/std of these (training) frames, in float64, as a `Normalizer`."""
     s, a = np.asarray(state, dtype=np.float64), np.asarray(action, dtype=np.float64)
@@ -328,7 +340,7 @@ class WindowSampler:
                     f"match the model's {config.state_dim}/{config.action_dim}"
                 )
             if self.aux_features:
-                aux_parts.append(self._aux_of(ep, i, n))
+                aux_parts.append(self._aux_of(ep, i))
             states.append(state)
             actions.append(action)
             for cam in config.cameras:
@@ -375,22 +387,18 @@ class WindowSampler:
         self.num_frames = offset
         self.episodes = list(episodes)
 
-    def _aux_of(self, ep: Mapping[str, Any], index: int, n: int) -> np.ndarray:
+    def _aux_of(self, ep: Mapping[str, Any], index: int) -> np.ndarray:
         absent = [k for k in self.aux_features if k not in ep]
         if absent:
             raise ValueError(
                 f"episode {index} lacks auxiliary features {absent} (has {sorted(ep)})"
             )
-        aux = np.concatenate(
-            [np.asarray(ep[k], dtype=np.float32).reshape(n, -1) for k in self.aux_features], axis=1
-        )
+        aux = auxiliary_values(ep, self.aux_features, self.aux_target)
         if aux.shape[1] != self.config.aux_dim:
             raise ValueError(
                 f"auxiliary features {self.aux_features} have {aux.shape[1]} values per frame, "
                 f"model.aux_dim is {self.config.aux_dim}"
             )
-        if self.aux_target == "episode_start":
-            aux = np.repeat(aux[:1], n, axis=0)
         return aux
 
     def set_normalizer(self, normalizer: Normalizer) -> None:
