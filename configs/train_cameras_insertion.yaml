@@ -2,7 +2,9 @@
 # state in, no object pose, no episode time. Keypoint image encoder (a small conv trunk and a
 # spatial softmax per camera: top at 128 px, wrists at 64 px), random-shift augmentation, and
 # a training-only auxiliary head that regresses the object poses (recorded by the collect
-# config's privileged: true) from the keypoints. Trained with the two-stage objective from
+# config's privileged: true) from the keypoints, on the demonstrations' frames and on 5000
+# rendered start scenes (auxiliary.scenes: the demonstrations alone did not teach it to
+# find the object, see checkpoints/default/README.md). Trained with the two-stage objective from
 # scratch, so it serves both Euler-N and the two-stage sampler.
 #   rtvla collect configs/collect_cameras_insertion.yaml --episodes 120 --out data/cameras_insertion
 #   rtvla train configs/train_cameras_insertion.yaml
@@ -37,6 +39,11 @@ augment:
 auxiliary:
   features: [observation.environment_state]
   weight: 1.0
+  scenes:  # rendered start scenes: the examples only the pixels can answer
+    task: insertion
+    count: 5000
+    val_count: 64
+    batch_size: 32
 objective:
   name: two_stage
   params: {}
@@ -49,7 +56,7 @@ optimizer:
   weight_decay: 0.01
   grad_clip: 1.0
 validation:
-  every: 1000
+  every: 500
   windows: 128
   samplers:
     - {name: euler, params: {steps: 10}}

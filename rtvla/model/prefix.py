@@ -127,6 +127,24 @@ class PrefixEncoder(nn.Module):
         )
         self.norm = nn.LayerNorm(w)
 
+    @staticmethod
+    def _check_camera(cam: str, images: dict[str, torch.Tensor]) -> None:
+        if cam not in images:
+            raise KeyError(f"camera {cam!r} missing from the inputs (have {sorted(images)})")
+
+    def keypoints(self, images: dict[str, torch.Tensor]) -> list[torch.Tensor]:
+        """Each camera's (B, K, 2) keypoints, in `config.cameras` order (keypoint encoder)."""
+        for cam in self.config.cameras:
+            self._check_camera(cam, images)
+        return [self.keypoint_stems[cam](images[cam]) for cam in self.config.cameras]
+
+    def auxiliary(self, images: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The auxiliary head's prediction (B, aux_dim) from the images alone: what it
+        regresses needs no state or prompt (e.g. rendered scenes, `training.scenes`)."""
+        if not (self.config.aux_dim and self.config.image_encoder == "keypoints"):
+            raise ValueError("the model has no auxiliary head (model.aux_dim, keypoints encoder)")
+        return self.aux_head(torch.cat(self.keypoints(images), dim=1).flatten(1))
+
     def forward(
         self,
         state: torch.Tensor,
@@ -141,15 +159,13 @@ class PrefixEncoder(nn.Module):
         """
         c = self.config
         b = state.shape[0]
-        parts, masks, keypoints = [], [], []
+        parts, masks = [], []
+        keypoints = self.keypoints(images) if c.image_encoder == "keypoints" else []
         for i, cam in enumerate(c.cameras):
-            if cam not in images:
-                raise KeyError(f"camera {cam!r} missing from the inputs (have {sorted(images)})")
             if c.image_encoder == "keypoints":
-                points = self.keypoint_stems[cam](images[cam])  # (B, K, 2)
-                keypoints.append(points)
-                tokens = self.keypoint_proj(points) + self.keypoint_emb[i]
+                tokens = self.keypoint_proj(keypoints[i]) + self.keypoint_emb[i]
             else:
+                self._check_camera(cam, images)
                 tokens = self.stem(images[cam]) + self.image_pos + self.camera_emb[i]
             parts.append(tokens)
             masks.append(torch.ones(b, tokens.shape[1], dtype=torch.bool, device=state.device))

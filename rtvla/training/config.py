@@ -9,6 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from rtvla.config.models import PluginRef
 from rtvla.model.config import FlowModelConfig
 
+ENVIRONMENT_STATE = "observation.environment_state"
+
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -88,14 +90,34 @@ class AugmentConfig(Strict):
     )
 
 
+class SceneRenderConfig(Strict):
+    """Rendered scenes for the auxiliary head: the task's start pose with objects placed as
+    `reset` places them, every model camera rendered, the object poses as the target.
+
+    Why: a demonstration shows each initial object placement once, and after the first
+    frames the arms' motion gives the object away, so a few hundred demonstrations teach
+    the image pathway little localization (the head then guesses the spawn area's middle).
+    Thousands of rendered start scenes cost a minute and teach it to find the object."""
+
+    task: str = Field(description="the MuJoCo ALOHA task whose scenes to render")
+    conditions: list[str] | None = Field(
+        None, description="conditions to cycle through (default: all the task's)"
+    )
+    count: int = Field(5000, ge=1, description="training scenes, rendered once at start")
+    val_count: int = Field(64, ge=1, description="held-out scenes (val_scene_* metrics)")
+    width: int = Field(128, ge=8, description="render size: as the demonstrations were recorded")
+    height: int = Field(128, ge=8)
+    batch_size: int = Field(32, ge=1)
+    weight: float = Field(1.0, gt=0, description="its loss weight beside the objective's")
+    seed: int = 0
+
+
 class AuxiliaryConfig(Strict):
     """A training-only regression target for the model's auxiliary head (`model.aux_dim`):
     e.g. the simulator's object poses, so the image features learn where the object is.
     The policy never receives these features as an input."""
 
-    features: list[str] = Field(
-        default_factory=lambda: ["observation.environment_state"], min_length=1
-    )
+    features: list[str] = Field(default_factory=lambda: [ENVIRONMENT_STATE], min_length=1)
     weight: float = Field(1.0, gt=0, description="its loss weight beside the objective's")
     target: Literal["frame", "episode_start"] = Field(
         "frame",
@@ -104,6 +126,20 @@ class AuxiliaryConfig(Strict):
         "later frames' poses follow from the arms, so per-frame targets let the image "
         "pathway skip finding the object)",
     )
+    scenes: SceneRenderConfig | None = Field(
+        None,
+        description="also regress the object poses of rendered start scenes, each step "
+        "(features must then be the robot's object poses, observation.environment_state)",
+    )
+
+    @model_validator(mode="after")
+    def _scene_features(self) -> AuxiliaryConfig:
+        if self.scenes is not None and self.features != [ENVIRONMENT_STATE]:
+            raise ValueError(
+                f"auxiliary.scenes supplies the object poses ({ENVIRONMENT_STATE}) only, "
+                f"but auxiliary.features is {self.features}"
+            )
+        return self
 
 
 class TrainConfig(Strict):

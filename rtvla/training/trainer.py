@@ -40,6 +40,7 @@ from rtvla.training.data import (
     split_episodes,
 )
 from rtvla.training.evaluate import sampled_action_mse, validation_loss
+from rtvla.training.scenes import render_scenes, scene_position_error
 from rtvla.training.schedule import learning_rate
 from rtvla.training.synthetic import generate_episodes
 
@@ -221,6 +222,11 @@ class Trainer:
             weight_decay=c.optimizer.weight_decay,
         )
         self.generator = torch.Generator().manual_seed(c.seed)
+        scenes = c.auxiliary.scenes if c.auxiliary is not None else None
+        self.scenes = self.val_scenes = None
+        if scenes is not None:  # rendered once; the same scenes on every resume
+            self.scenes = render_scenes(scenes, c.model, progress=c.progress)
+            self.val_scenes = render_scenes(scenes, c.model, held_out=True, progress=c.progress)
         self.step = 0
         self.best_val = math.inf
         if ckpt is not None:
@@ -322,7 +328,35 @@ class Trainer:
             metrics.update(
                 auxiliary_errors(self.model, self.val_batches, self.train_data.aux_stats)
             )
+        if self.val_scenes is not None:
+            images, poses = self.val_scenes.take(torch.arange(len(self.val_scenes)))
+            with torch.no_grad():
+                pred = self.model.prefix_encoder.auxiliary(self._on_device(images))
+            metrics["val_scene_position_error"] = scene_position_error(
+                pred.cpu(), poses, self.train_data.aux_stats
+            )
         return metrics
+
+    def _on_device(self, images: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {cam: v.to(self.device) for cam, v in images.items()}
+
+    def _augment(self, images: dict[str, torch.Tensor]) -> None:
+        """Random-shift every camera's images in place of the dict's entries."""
+        if self.config.augment.random_shift:
+            for cam in sorted(images):
+                images[cam] = random_shift(
+                    images[cam], self.config.augment.random_shift, self.generator
+                )
+
+    def _scene_loss(self) -> torch.Tensor:
+        """The auxiliary head's MSE (normalized units) on a batch of rendered scenes."""
+        sc = self.config.auxiliary.scenes
+        index = torch.randint(0, len(self.scenes), (sc.batch_size,), generator=self.generator)
+        images, poses = self.scenes.take(index)
+        self._augment(images)
+        pred = self.model.prefix_encoder.auxiliary(self._on_device(images))
+        target = self.train_data.aux_stats.normalize(poses).to(self.device)
+        return torch.nn.functional.mse_loss(pred, target)
 
     def _write_metrics(self, record: dict) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -335,10 +369,7 @@ class Trainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         batch = self.train_data.sample(c.batch_size, self.generator).to(self.device)
-        if c.augment.random_shift:
-            images = batch.prefix.images
-            for cam in sorted(images):
-                images[cam] = random_shift(images[cam], c.augment.random_shift, self.generator)
+        self._augment(batch.prefix.images)
         self.model.train()
         with self.model.capture_encodes() as caches:
             loss, metrics = self.objective.loss(self.model, batch, self.generator)
@@ -346,6 +377,10 @@ class Trainer:
             aux_loss = auxiliary_loss(caches, batch)
             loss = loss + c.auxiliary.weight * aux_loss
             metrics["aux_loss"] = float(aux_loss.detach())
+        if self.scenes is not None:
+            scene_loss = self._scene_loss()
+            loss = loss + c.auxiliary.scenes.weight * scene_loss
+            metrics["scene_aux_loss"] = float(scene_loss.detach())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if c.optimizer.grad_clip is not None:
