@@ -44,6 +44,7 @@ auxiliary:
     count: 5000
     val_count: 64
     batch_size: 32
+    pretrain_steps: 1500  # without: still at the spawn area's middle (6.7 cm) at step 1500
 objective:
   name: two_stage
   params: {}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -139,3 +141,22 @@ def test_bad_scene_configs_are_named(tmp_path, auxiliary, message):
 def test_bad_scene_tasks_are_named_before_rendering(scenes, model, message):
     with pytest.raises(ValueError, match=message):
         render_scenes(SceneRenderConfig(**scenes), scene_model(32, **model), progress=False)
+
+
+def test_scene_pretraining_finds_the_cube_before_step_0(tmp_path):
+    fresh = Trainer(scene_train_config(tmp_path / "fresh"), source=scene_episodes(32))
+    untrained = fresh.validate_scenes()
+    config = scene_train_config(tmp_path / "pre", pretrain_steps=300)
+    config.optimizer.lr = 1e-3  # the pretraining's constant rate (2e-3 overshoots here)
+    trainer = Trainer(config, source=scene_episodes(32))
+    assert trainer.step == 0
+    record = json.loads((tmp_path / "pre" / "metrics.jsonl").read_text().splitlines()[0])
+    assert record["pretrain_scene_steps"] == 300
+    assert record["pretrain_val_scene_position_error"] == pytest.approx(trainer.validate_scenes())
+    assert trainer.validate_scenes() < 0.6 * untrained, (untrained, trainer.validate_scenes())
+    # only the image stems and the head moved: the action expert is the fresh model's
+    for (name, a), (_, b) in zip(
+        fresh.model.named_parameters(), trainer.model.named_parameters(), strict=True
+    ):
+        if name.startswith("expert."):
+            assert torch.equal(a, b), name

@@ -109,6 +109,13 @@ class SceneRenderConfig(Strict):
     height: int = Field(128, ge=8)
     batch_size: int = Field(32, ge=1)
     weight: float = Field(1.0, gt=0, description="its loss weight beside the objective's")
+    pretrain_steps: int = Field(
+        0,
+        ge=0,
+        description="before step 0, train the image stems and the head on the scenes alone "
+        "this many steps (at optimizer.lr): beside the objective's gradients from the start, "
+        "the head can stay at the spawn area's middle for thousands of steps",
+    )
     seed: int = 0
 
 

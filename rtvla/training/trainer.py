@@ -234,6 +234,34 @@ class Trainer:
         elif c.init_from:
             self._init_from(c.init_from)
         self._drop_metrics_after(self.step)
+        if ckpt is None and scenes is not None and scenes.pretrain_steps:
+            self.pretrain_on_scenes(scenes.pretrain_steps)
+
+    def pretrain_on_scenes(self, steps: int) -> None:
+        """The image stems and the auxiliary head alone on the rendered scenes (own Adam,
+        constant optimizer.lr), so the keypoints find the object before the objective's
+        gradients arrive. Logged as step-0 records `pretrain_scene_*`."""
+        encoder = self.model.prefix_encoder
+        params = [*encoder.keypoint_stems.parameters(), *encoder.aux_head.parameters()]
+        optimizer = torch.optim.Adam(params, lr=self.config.optimizer.lr)
+        self.model.train()
+        losses = []
+        for _ in tqdm(range(steps), desc="scene pretraining", disable=not self.config.progress):
+            loss = self._scene_loss()
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(float(loss.detach()))
+        self.model.zero_grad(set_to_none=True)
+        error = self.validate_scenes()
+        record = {
+            "step": 0,
+            "pretrain_scene_steps": steps,
+            "pretrain_scene_aux_loss": sum(losses[-50:]) / len(losses[-50:]),
+            "pretrain_val_scene_position_error": error,
+        }
+        self._write_metrics(record)
+        log.info("scene pretraining done", **record)
 
     def _init_from(self, path: str | Path) -> None:
         try:
@@ -329,13 +357,15 @@ class Trainer:
                 auxiliary_errors(self.model, self.val_batches, self.train_data.aux_stats)
             )
         if self.val_scenes is not None:
-            images, poses = self.val_scenes.take(torch.arange(len(self.val_scenes)))
-            with torch.no_grad():
-                pred = self.model.prefix_encoder.auxiliary(self._on_device(images))
-            metrics["val_scene_position_error"] = scene_position_error(
-                pred.cpu(), poses, self.train_data.aux_stats
-            )
+            metrics["val_scene_position_error"] = self.validate_scenes()
         return metrics
+
+    def validate_scenes(self) -> float:
+        """Median position error (m) of the auxiliary head on the held-out scenes."""
+        images, poses = self.val_scenes.take(torch.arange(len(self.val_scenes)))
+        with torch.no_grad():
+            pred = self.model.prefix_encoder.auxiliary(self._on_device(images))
+        return scene_position_error(pred.cpu(), poses, self.train_data.aux_stats)
 
     def _on_device(self, images: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return {cam: v.to(self.device) for cam, v in images.items()}
