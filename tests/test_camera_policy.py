@@ -95,6 +95,7 @@ def test_keypoint_model_sizes_and_tokens():
         ({"camera_sizes": {"side": 16}}, "not in cameras"),
         ({"image_encoder": "patches", "camera_sizes": {"top": 32, "wrist": 16}}, "one size"),
         ({"image_encoder": "patches", "cameras": [], "camera_sizes": {}, "aux_dim": 2}, "aux_dim"),
+        ({"aux_token": True}, "aux_token needs"),
     ],
 )
 def test_bad_image_configs_are_named(overrides, message):
@@ -151,10 +152,14 @@ def test_auxiliary_config_must_match_the_head(tmp_path):
         Trainer(config, source=dot_episodes())  # the action has 4 values
 
 
-def test_the_pose_is_not_an_input(tmp_path):
+@pytest.mark.parametrize("aux_token", [False, True])
+def test_the_pose_is_not_an_input(tmp_path, aux_token):
     """A trained keypoint model with the auxiliary head gives the same actions whatever the
-    object pose in the request's extras says: the head never runs at inference."""
-    trainer = Trainer(camera_train_config(tmp_path, steps=2), source=dot_episodes())
+    object pose in the request's extras says: the head never runs at inference, or with
+    `aux_token` runs on the images only."""
+    model = camera_train_config(tmp_path).model.model_copy(update={"aux_token": aux_token})
+    config = camera_train_config(tmp_path, steps=2, model=model.model_dump())
+    trainer = Trainer(config, source=dot_episodes())
     trainer.run()
     spec = PolicySpec(action_dim=4, state_dim=4, control_period=0.02, cameras=("top",))
     policy = FlowPolicy(FlowParams(checkpoint=str(tmp_path / "model.pt")), spec, None)
@@ -201,3 +206,31 @@ def test_trainer_passes_the_auxiliary_target_on(tmp_path):
     np.testing.assert_allclose(trainer.train_data.raw_aux[0].numpy(), first)
     trainer.run()
     assert "val_aux_mse" in trainer.validate()
+
+
+def test_aux_token_gives_the_policy_the_image_estimate_without_training_the_head():
+    config = keypoint_config(aux_dim=3, aux_token=True)
+    model = FlowPolicyModel(config).train()
+    images = {
+        "top": torch.randint(0, 255, (2, 3, 32, 32), dtype=torch.uint8),
+        "wrist": torch.randint(0, 255, (2, 3, 16, 16), dtype=torch.uint8),
+    }
+    inputs = PrefixInputs(
+        torch.zeros(2, 4),
+        torch.zeros(2, 16, dtype=torch.long),
+        torch.ones(2, 16, dtype=torch.bool),
+        images,
+    )
+    cache = model.encode(inputs)
+    assert cache.tokens.shape[1] == 2 * 4 + 1 + 16 + 1  # keypoints, the estimate, prompt, state
+    assert cache.aux is not None
+    # the action loss reaches the token's projection but not the head (gradient stopped)
+    model.velocity(cache, torch.randn(2, 8, 4), 0.5, 0.5).square().sum().backward()
+    head = model.prefix_encoder.aux_head
+    assert all(p.grad is None or not p.grad.any() for p in head.parameters())
+    assert any(
+        p.grad is not None and p.grad.any() for p in model.prefix_encoder.aux_proj.parameters()
+    )
+    model.eval()
+    assert model.encode(inputs).aux is None  # no prediction handed out at inference
+    assert model.encode(inputs).tokens.shape[1] == 2 * 4 + 1 + 16 + 1  # but the token is there

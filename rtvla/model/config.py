@@ -32,6 +32,12 @@ class FlowModelConfig(BaseModel):
     keypoints: int = Field(32, ge=1, description="keypoints per camera (keypoints encoder)")
     trunk_channels: int = Field(32, ge=4, description="conv trunk width (keypoints encoder)")
     aux_dim: int = Field(0, ge=0, description="training-only auxiliary regression outputs")
+    aux_token: bool = Field(
+        False,
+        description="also give the policy the head's estimate (from the images, gradient "
+        "stopped) as one prefix token, at inference too: what the head learned from rendered "
+        "scenes reaches the policy directly instead of through a few hundred episode starts",
+    )
     patch_size: int = Field(8, ge=4)
     prompt_tokens: int = Field(32, ge=2, description="prompt length in byte tokens (with BOS)")
     width: int = Field(128, ge=8)
@@ -67,6 +73,8 @@ class FlowModelConfig(BaseModel):
             )
         if self.aux_dim and not (self.cameras and self.image_encoder == "keypoints"):
             raise ValueError("aux_dim needs cameras with image_encoder: keypoints")
+        if self.aux_token and not self.aux_dim:
+            raise ValueError("aux_token needs the auxiliary head (aux_dim > 0)")
         return self
 
     def camera_size(self, camera: str) -> int:

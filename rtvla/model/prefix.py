@@ -107,6 +107,8 @@ class PrefixEncoder(nn.Module):
                 self.aux_head = nn.Sequential(
                     nn.Linear(n, 256), nn.GELU(), nn.Linear(256, c.aux_dim)
                 )
+            if c.aux_token:
+                self.aux_proj = nn.Sequential(nn.Linear(c.aux_dim, w), nn.GELU(), nn.Linear(w, w))
         self.token_emb = nn.Embedding(VOCAB_SIZE, w)
         self.prompt_pos = nn.Parameter(torch.randn(c.prompt_tokens, w) * 0.02)
         self.state_proj = nn.Linear(c.state_dim, w)
@@ -170,8 +172,14 @@ class PrefixEncoder(nn.Module):
             parts.append(tokens)
             masks.append(torch.ones(b, tokens.shape[1], dtype=torch.bool, device=state.device))
         aux = None
-        if c.aux_dim and self.training:  # training only: the pose is never an input
+        if c.aux_token or (c.aux_dim and self.training):  # the true pose is never an input
             aux = self.aux_head(torch.cat(keypoints, dim=1).flatten(1))
+        if c.aux_token:  # the image-based estimate, its gradient stopped: the head stays a
+            # pose estimator trained by the auxiliary losses only
+            parts.append(self.aux_proj(aux.detach()).unsqueeze(1))
+            masks.append(torch.ones(b, 1, dtype=torch.bool, device=state.device))
+        if not self.training:
+            aux = None
         parts.append(self.token_emb(prompt_ids) + self.prompt_pos)
         masks.append(prompt_mask.bool())
         parts.append((self.state_proj(state) + self.state_type).unsqueeze(1))
