@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,14 +178,10 @@ def test_train_cli_reports_bad_config(tmp_path, capsys):
 
 
 def test_shipped_train_configs_validate():
-    for name in (
-        "train_state",
-        "train_images",
-        "train_state_finetune",
-        "train_cameras_transfer_cube",
-        "train_cameras_insertion",
-    ):
-        with open(f"configs/{name}.yaml") as f:
+    paths = sorted(Path("configs").glob("train_*.yaml"))
+    assert len(paths) >= 6, paths
+    for path in paths:
+        with open(path) as f:
             TrainConfig.model_validate(yaml.safe_load(f))
 
 
