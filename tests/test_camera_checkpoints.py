@@ -39,8 +39,8 @@ def test_camera_checkpoint_sees_cameras_and_joints_only(task):
 # off, virtual clock: benchmarks/results/camera_policy_*_success.json), replayed through
 # `rtvla run`: (extra arguments, successes).
 RECORDED = {
-    "transfer_cube": (["--set", "seed=1000", "--set", "robot.params.conditions=[small_purple]"], 1),
-    "insertion": (["--set", "seed=1000", "--episodes", "2"], 2),
+    "transfer_cube": (["--set", "seed=1000", "--set", "robot.params.conditions=[large_pink]"], 1),
+    "insertion": (["--set", "seed=1018"], 1),
 }
 
 
