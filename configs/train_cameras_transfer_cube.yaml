@@ -1,4 +1,5 @@
-# The camera-only transfer_cube policy (issue 15; checkpoints/default/README.md): cameras and joint
+# The camera-only transfer_cube policy without model.aux_token (not shipped: 20/150 closed loop;
+# the shipped one is train_cameras_transfer_cube_token.yaml, checkpoints/default/README.md): cameras and joint
 # state in, no object pose, no episode time. Keypoint image encoder (a small conv trunk and a
 # spatial softmax per camera: top at 96 px, wrists at 64 px), random-shift augmentation, and
 # a training-only auxiliary head that regresses the object poses (recorded by the collect
