@@ -30,8 +30,8 @@ from rtvla.training.scenes import render_scenes
 EARLY_FRAMES = list(range(0, 60, 3))
 
 
-def demo_frames(root: str, size: int) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-    """(E, F, 3, s, s) early top-camera frames, (E, F, objects * 3) positions, episodes."""
+def demo_frames(root: str, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(E, F, 3, s, s) early top-camera frames and (E, F, objects * 3) positions."""
     source = open_dataset(root, ["top"], extra_features=[ENVIRONMENT_STATE])
     images, positions = [], []
     for i in source.episode_indices:
@@ -40,7 +40,7 @@ def demo_frames(root: str, size: int) -> tuple[torch.Tensor, torch.Tensor, list[
         images.append(prepare_images(frames, size))
         poses = np.asarray(ep[ENVIRONMENT_STATE], dtype=np.float32)[EARLY_FRAMES]
         positions.append(torch.as_tensor(poses.reshape(len(poses), -1, 7)[..., :3]))
-    return torch.stack(images), torch.stack(positions).flatten(2), source.episode_indices
+    return torch.stack(images), torch.stack(positions).flatten(2)
 
 
 def train_stem(
@@ -88,7 +88,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    images, positions, _ = demo_frames(args.root or f"data/cameras_{args.task}", args.size)
+    images, positions = demo_frames(args.root or f"data/cameras_{args.task}", args.size)
     n = len(images) - args.held_out
     test_images, test_targets = images[n:, 0], positions[n:, 0]
     print(f"{len(images)} episodes loaded ({time.perf_counter() - t0:.0f} s), {n} to train on")

@@ -142,10 +142,13 @@ class PrefixEncoder(nn.Module):
 
     def auxiliary(self, images: dict[str, torch.Tensor]) -> torch.Tensor:
         """The auxiliary head's prediction (B, aux_dim) from the images alone: what it
-        regresses needs no state or prompt (e.g. rendered scenes, `training.scenes`)."""
-        if not (self.config.aux_dim and self.config.image_encoder == "keypoints"):
-            raise ValueError("the model has no auxiliary head (model.aux_dim, keypoints encoder)")
-        return self.aux_head(torch.cat(self.keypoints(images), dim=1).flatten(1))
+        regresses needs no state or prompt (e.g. rendered scenes, `auxiliary.scenes`)."""
+        if not self.config.aux_dim:  # aux_dim > 0 implies the keypoints encoder
+            raise ValueError("the model has no auxiliary head (model.aux_dim is 0)")
+        return self._head(self.keypoints(images))
+
+    def _head(self, keypoints: list[torch.Tensor]) -> torch.Tensor:
+        return self.aux_head(torch.cat(keypoints, dim=1).flatten(1))
 
     def forward(
         self,
@@ -173,7 +176,7 @@ class PrefixEncoder(nn.Module):
             masks.append(torch.ones(b, tokens.shape[1], dtype=torch.bool, device=state.device))
         aux = None
         if c.aux_token or (c.aux_dim and self.training):  # the true pose is never an input
-            aux = self.aux_head(torch.cat(keypoints, dim=1).flatten(1))
+            aux = self._head(keypoints)
         if c.aux_token:  # the image-based estimate, its gradient stopped: the head stays a
             # pose estimator trained by the auxiliary losses only
             parts.append(self.aux_proj(aux.detach()).unsqueeze(1))

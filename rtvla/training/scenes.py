@@ -62,18 +62,13 @@ def render_scenes(
     conditions = config.conditions or list(task.conditions)
     for name in conditions:
         task.condition(name)  # unknown names fail here, naming the choices
-    if not model.cameras or model.image_encoder != "keypoints":
-        raise ValueError(
-            "auxiliary.scenes needs a model with cameras and the keypoints image encoder "
-            f"(model.cameras {model.cameras}, image_encoder {model.image_encoder!r})"
-        )
-    if len(task.objects) * 7 != model.aux_dim:
+    if len(task.objects) * 7 != model.aux_dim:  # aux_dim > 0 implies cameras and keypoints
         raise ValueError(
             f"task {config.task!r} scenes have {len(task.objects)} object poses "
             f"({len(task.objects) * 7} values), model.aux_dim is {model.aux_dim}"
         )
     count = config.val_count if held_out else config.count
-    frames: dict[str, list[np.ndarray]] = {cam: [] for cam in model.cameras}
+    frames: dict[str, list[np.ndarray | None]] = {cam: [None] * count for cam in model.cameras}
     poses = [scene_poses(config, i, held_out) for i in range(count)]
     bar = tqdm(total=count, desc=f"rendering {config.task} scenes", disable=not progress)
     for c, name in enumerate(conditions):
@@ -84,17 +79,14 @@ def render_scenes(
             for i in range(c, count, len(conditions)):
                 core.reset(0.0, poses[i])
                 for cam in model.cameras:
-                    frames[cam].append(renderer.render(core.data.qpos, cam))
+                    frames[cam][i] = renderer.render(core.data.qpos, cam)
                 bar.update(1)
         finally:
             renderer.close()
     bar.close()
-    order = np.argsort(
-        np.concatenate([np.arange(c, count, len(conditions)) for c in range(len(conditions))])
-    )
     images = {}
     for cam in list(frames):
-        stacked = torch.as_tensor(np.stack(frames.pop(cam))[order])
+        stacked = torch.as_tensor(np.stack(frames.pop(cam)))
         size = model.camera_size(cam)
         images[cam] = torch.cat(
             [prepare_images(stacked[j : j + 256], size) for j in range(0, count, 256)]
