@@ -1,7 +1,10 @@
 # Fine-tune of the camera-only transfer-cube policy with the auxiliary head regressing the
 # cube's initial pose on every frame (auxiliary.target: episode_start), the fix the
-# localization check pointed to (checkpoints/default/README.md): 1,500 steps from the shipped
-# checkpoint, lr 1e-4 -> 1e-5.
+# localization check pointed to (checkpoints/default/README.md): 1,500 steps from the first-recipe
+# camera checkpoint, lr 1e-4 -> 1e-5. A record of that experiment (8.0%): the first-recipe
+# checkpoint is no longer shipped; to rerun, take it from git history first:
+#   mkdir -p runs/first_recipe && git show 0619672:checkpoints/default/transfer_cube_cameras.pt \
+#       > runs/first_recipe/transfer_cube_cameras.pt
 #   rtvla train configs/train_cameras_transfer_cube_start.yaml
 name: train_cameras_transfer_cube_start
 seed: 0
@@ -53,4 +56,4 @@ validation:
     - {name: euler, params: {steps: 10}}
     - {name: two_stage}
 checkpoint_every: 500
-init_from: checkpoints/default/transfer_cube_cameras.pt
+init_from: runs/first_recipe/transfer_cube_cameras.pt
