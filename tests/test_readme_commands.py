@@ -77,8 +77,9 @@ NOT_RUN = {
         "a benchmark, ~20 s (tests/test_sampler_cost.py runs a small sweep)"
     ),
     "python benchmarks/sampler_cost.py --image-sweep --threads 1 --calls 30 --stat p10 --config "
-    "configs/train_cameras_transfer_cube.yaml --sweep cameras=1,2,3 --sweep keypoints=8,16,32,64": (
-        "a benchmark, ~20 s (tests/test_sampler_cost.py runs --config on a small training config)"
+    "configs/train_cameras_transfer_cube_token.yaml "
+    "--sweep cameras=1,2,3 --sweep keypoints=8,16,32,64": (
+        "a benchmark, ~10 s (tests/test_sampler_cost.py runs --config on a small training config)"
     ),
 }
 FAST = {
