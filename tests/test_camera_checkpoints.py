@@ -40,7 +40,7 @@ def test_camera_checkpoint_sees_cameras_and_joints_only(task):
 # `rtvla run`: (extra arguments, successes).
 RECORDED = {
     "transfer_cube": (["--set", "seed=1000", "--set", "robot.params.conditions=[large_pink]"], 1),
-    "insertion": (["--set", "seed=1018"], 1),
+    "insertion": (["--set", "seed=1000"], 1),
 }
 
 
