@@ -3,9 +3,10 @@
 # separate. Same base run, chunk-duration choice (30 Hz, time_scale 0.6), paired seeds.
 #   rtvla eval configs/eval_stress.yaml
 #   rtvla eval configs/eval_stress.yaml --set trials=2      # a quick look
-# Insertion is not here: rtvla ships no insertion policy (checkpoints/ holds transfer-cube
-# policies only; the cube checkpoints see one object's pose, insertion has two), so every
-# method would fail for the same reason. With an insertion checkpoint add a condition
+# Insertion is not here: this config runs the privileged state policies, and those are
+# transfer-cube only (they see one object's pose, insertion has two). The shipped insertion
+# policy is camera-only (checkpoints/default/insertion_cameras.pt, in configs/eval_cameras.yaml);
+# with a state insertion checkpoint add a condition
 #   {name: insertion, set: {robot.params.task: insertion, robot.params.conditions: null,
 #    policy.params.checkpoint: <insertion checkpoint>}}
 # (a method whose own checkpoint is cube-only would then need its insertion variant too).

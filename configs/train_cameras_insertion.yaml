@@ -1,4 +1,5 @@
-# The camera-only insertion policy (issue 15; checkpoints/default/README.md): cameras and joint
+# The camera-only insertion policy without the aux token (not shipped since: 6/50 Euler-10; the
+# shipped one is train_cameras_insertion_token*.yaml; checkpoints/default/README.md): cameras and joint
 # state in, no object pose, no episode time. Keypoint image encoder (a small conv trunk and a
 # spatial softmax per camera: top at 128 px, wrists at 64 px), random-shift augmentation, and
 # a training-only auxiliary head that regresses the object poses (recorded by the collect
