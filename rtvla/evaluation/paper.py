@@ -7,7 +7,7 @@ two-stage timing table. Keys are the method names an eval config's `paper:` fiel
 from __future__ import annotations
 
 PAPER_LABEL = "report (real robot, garment folding)"
-SIM_LABEL = "rtvla (sim, transfer cube)"
+SIM_LABEL = "rtvla (sim)"  # the run's conditions (tasks) are named in the report's header
 
 # method: inference Hz, publication Hz, NFE, successes, N, Wilson % [lo, hi], mean time s,
 # throughput /h, max |accel| left_j3 rad/s^2, Tail Gap rad, Switch Gap rad
