@@ -146,3 +146,14 @@ def test_init_from_loads_weights_with_a_fresh_schedule(tmp_path):
     )
     with pytest.raises(CheckpointError, match="expert_layers: 2 != 3"):
         Trainer(other)
+
+
+def test_a_bad_init_from_is_named_before_the_data_is_read(tmp_path):
+    """Decoding a camera dataset takes minutes: a missing or mismatched init_from must not
+    wait for it. The dataset here does not exist either, and init_from is what is named."""
+    missing_data = {"kind": "lerobot", "root": str(tmp_path / "no_dataset")}
+    config = train_config(
+        tmp_path / "a", 3, init_from=str(tmp_path / "nope.pt"), dataset=missing_data
+    )
+    with pytest.raises(CheckpointError, match=r"init_from: .*nope\.pt"):
+        Trainer(config)

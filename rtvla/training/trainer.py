@@ -160,6 +160,8 @@ class Trainer:
         self.device = torch.device(c.device)
         self.out_dir = Path(c.out_dir)
         ckpt = self._load_resume(resume) if resume is not None else None
+        # loaded (and checked against the model config) before minutes of video decoding
+        init = self._load_init(c.init_from) if ckpt is None and c.init_from else None
         if ckpt is not None and not fine_tune:
             diffs = run_differences(ckpt.train_config, c)
             if diffs:
@@ -231,8 +233,9 @@ class Trainer:
         self.best_val = math.inf
         if ckpt is not None:
             self._resume(ckpt, resume)
-        elif c.init_from:
-            self._init_from(c.init_from)
+        elif init is not None:
+            self.model.load_state_dict(init.model_state)
+            log.info("initialized weights", checkpoint=str(c.init_from), its_step=init.step)
         self._drop_metrics_after(self.step)
         if ckpt is None and scenes is not None and scenes.pretrain_steps:
             self.pretrain_on_scenes(scenes.pretrain_steps)
@@ -263,13 +266,11 @@ class Trainer:
         self._write_metrics(record)
         log.info("scene pretraining done", **record)
 
-    def _init_from(self, path: str | Path) -> None:
+    def _load_init(self, path: str | Path) -> Checkpoint:
         try:
-            ckpt = load_checkpoint(path, expect=self.config.model)
+            return load_checkpoint(path, expect=self.config.model)
         except CheckpointError as exc:
             raise CheckpointError(f"init_from: {exc}") from exc
-        self.model.load_state_dict(ckpt.model_state)
-        log.info("initialized weights", checkpoint=str(path), its_step=ckpt.step)
 
     def _load_resume(self, path: str | Path) -> Checkpoint:
         try:
