@@ -17,6 +17,7 @@ LAYERS = {
     "clock": 1,
     "logs": 1,
     "scheduling": 1,
+    "signals": 1,
     "flow": 2,
     "interfaces": 2,
     "wire": 2,

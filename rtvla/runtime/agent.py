@@ -6,7 +6,6 @@ import asyncio
 import contextlib
 import datetime as _dt
 import gc
-import signal
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from rtvla.runtime.safety import SafetyEnvelope
 from rtvla.runtime.stats import EpisodeResult, RunStats
 from rtvla.runtime.watchdog import Watchdog
 from rtvla.scheduling import current_scheduling, make_loop_realtime, restore_scheduling
+from rtvla.signals import install_stop_handlers
 from rtvla.trace.writer import TraceWriter
 
 log = structlog.get_logger("rtvla.agent")
@@ -194,11 +194,7 @@ class Agent:
         if self._early_stop is not None:
             self.request_stop(self._early_stop)
         loop = asyncio.get_running_loop()
-        installed = []
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, self.request_stop, f"signal:{sig.name}")
-                installed.append(sig)
+        installed = install_stop_handlers(loop, lambda sig: self.request_stop(f"signal:{sig.name}"))
         status = None
         saved_scheduling = None
         try:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import signal
 
 import structlog
 
@@ -13,6 +11,7 @@ from rtvla.serve.config import ServeConfig
 from rtvla.serve.service import PolicyService
 from rtvla.serve.shm_server import ShmServer
 from rtvla.serve.ws_server import WsServer
+from rtvla.signals import install_stop_handlers
 
 log = structlog.get_logger("rtvla.serve")
 
@@ -66,9 +65,7 @@ class PolicyServer:
             ready(urls)
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, stop.set)
+        install_stop_handlers(loop, lambda _sig: stop.set())
         try:
             await stop.wait()
         finally:
