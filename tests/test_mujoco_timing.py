@@ -192,19 +192,20 @@ def test_real_clock_images_are_received_when_they_were_available():
         obs = []
         for _ in range(300):
             await asyncio.sleep(0.003)
-            obs.append((clock.now(), await robot.observe()))
+            before = clock.now()  # the frame may arrive while observe() runs: bound by after
+            obs.append((before, await robot.observe(), clock.now()))
         await robot.stop()
         return obs
 
-    obs = [(t, o) for t, o in asyncio.run(main()) if "top" in o.images]
+    obs = [(t, o, after) for t, o, after in asyncio.run(main()) if "top" in o.images]
     late = robot.describe()["render_late"]
     assert late > 0  # rendering fell behind the frame times: the case this is about
     inconsistent = 0
-    for (t_prev, prev), (t, o) in itertools.pairwise(obs):
+    for (t_prev, prev, _), (_, o, after) in itertools.pairwise(obs):
         new_frame = o.true_times.get("top") != prev.true_times.get("top")
         if new_frame and o.sensor_stamps["top.received"] <= t_prev:
             inconsistent += 1  # "received" before an observation that did not get it
-        assert o.sensor_stamps["top.received"] <= t + 1e-9
+        assert o.sensor_stamps["top.received"] <= after + 1e-9
     assert inconsistent == 0, f"{inconsistent} frames dated before they were available"
     counters = {}
     robot.ctx.count = lambda name, n=1: counters.__setitem__(name, counters.get(name, 0) + n)
