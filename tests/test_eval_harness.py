@@ -12,7 +12,10 @@ import yaml
 from rtvla.cli.main import main
 from rtvla.config.loading import ConfigError
 from rtvla.evaluation.eval_config import EvalConfig
+from rtvla.evaluation.aggregate import aggregate
 from rtvla.evaluation.harness import run_eval, trial_path
+from rtvla.evaluation.report_md import render
+from rtvla.model.checkpoint import git_revision
 
 ROOT = Path(__file__).resolve().parents[1]
 CKPT = ROOT / "checkpoints/default/transfer_cube_state.pt"
@@ -112,6 +115,23 @@ def test_same_seed_same_results_and_resume_after_an_interruption(tmp_path):
     cfg.methods[1].sampler.params["steps"] = 3
     _, info = run_eval(cfg, out)
     assert (info["ran"], info["reused"]) == (2, 2)
+
+
+def test_records_carry_the_code_revision_and_reused_ones_from_other_code_are_named(tmp_path):
+    cfg = EvalConfig.model_validate(yaml.safe_load(tiny_config(tmp_path).read_text()))
+    out = tmp_path / "a"
+    first, info = run_eval(cfg, out)
+    assert info["code_revision"] == git_revision() is not None
+    assert {r["code_revision"] for r in first} == {info["code_revision"]}
+    assert info["reused_revisions"] == []
+    path = trial_path(out, "sync", "small_purple", 0)
+    older = json.loads(path.read_text())
+    older["code_revision"] = "0123abc"
+    path.write_text(json.dumps(older))
+    again, info = run_eval(cfg, out)
+    assert (info["ran"], info["reused"]) == (0, 4)
+    assert info["reused_revisions"] == ["0123abc"]
+    assert "reused trials ran on 0123abc" in render(aggregate(cfg, again), info)
 
 
 def test_a_missing_plugin_fails_before_anything_runs(tmp_path):

@@ -15,7 +15,12 @@ from rtvla.datasets import LeRobotDataset, LeRobotWriter
 from rtvla.model.checkpoint import CheckpointError, git_revision, load_checkpoint, save_checkpoint
 from rtvla.model.normalize import Normalizer
 from rtvla.training.config import TrainConfig
-from rtvla.training.data import InMemoryEpisodes, open_dataset, split_episodes
+from rtvla.training.data import (
+    InMemoryEpisodes,
+    first_episodes,
+    open_dataset,
+    split_episodes,
+)
 from rtvla.training.synthetic import generate_episodes
 from rtvla.training.trainer import Trainer
 from tests.flow_util import one_torch_thread, tiny_config  # noqa: F401
@@ -244,6 +249,28 @@ def test_split_takes_the_latest_of_each_condition_in_turn():
     assert split_episodes(range(4), ["a", "b", "b", "b"], 3) == ([0], [1, 2, 3])
     with pytest.raises(ValueError, match="leaves no training episodes"):
         split_episodes(range(3), ["a", "b", "c"], None)
+
+
+def test_train_episodes_takes_the_earliest_of_each_condition_in_turn():
+    blocks = ["a"] * 4 + ["b"] * 4  # grouped, not cycled: a subset still has both
+    assert first_episodes(range(8), blocks, 3) == [0, 1, 4]
+    assert first_episodes(range(6), ["a", "b", "c"] * 2, 4) == [0, 1, 2, 3]
+    assert first_episodes(range(3), ["a", "b", "c"], 3) == [0, 1, 2]
+    with pytest.raises(ValueError, match="train_episodes=4 but only 3"):
+        first_episodes(range(3), ["a", "b", "c"], 4)
+
+
+def test_train_episodes_shrinks_the_training_set_and_keeps_the_held_out_one(tmp_path):
+    root = tmp_path / "data"
+    conditions = ["a", "b", "c"] * 3
+    write_dataset(root, generate_episodes(9, length=20, dim=4), conditions)
+    dataset = {"kind": "lerobot", "root": str(root), "val_episodes": 3}
+    full = Trainer(config(tmp_path / "full", dataset=dataset))
+    subset = Trainer(config(tmp_path / "subset", dataset={**dataset, "train_episodes": 2}))
+    assert full.train_data.episodes == list(range(6))
+    assert subset.train_data.episodes == [0, 1]
+    assert subset.held_out_episodes == full.held_out_episodes == [6, 7, 8]
+    assert subset.data_fingerprint != full.data_fingerprint
 
 
 # ---- provenance and clear errors ----------------------------------------------------------

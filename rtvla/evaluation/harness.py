@@ -3,7 +3,9 @@
 Each finished trial is one JSON file `trials/<method>/<condition>/<trial>.json`, written
 atomically (temp file + rename) by the driver as soon as the trial returns, so an interrupted
 eval loses only the trials that were running. On restart a record is reused when its
-`config_hash` matches the trial's run config; otherwise the trial runs again.
+`config_hash` matches the trial's run config; otherwise the trial runs again. Each record
+carries the code revision that ran it (`code_revision`), and the run info names the other
+revisions of reused records, since a config hash does not cover the code.
 
 Backends: `local` runs trials in spawned worker processes (one torch thread each); `ray` runs
 the same `run_trial` as Ray tasks on an existing cluster. Both give the same records for the
@@ -31,6 +33,7 @@ from rtvla.evaluation.eval_config import (
     validate_all,
 )
 from rtvla.evaluation.trial import TrialSpec, run_trial
+from rtvla.model.checkpoint import git_revision
 
 
 def trial_path(out: Path, method: str, condition: str, trial: int) -> Path:
@@ -154,6 +157,7 @@ def run_eval(
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(cfg, out, root)
     done, todo = split_done(specs, out)
+    revision = git_revision()
     start = time.perf_counter()
     records = list(done)
     if on_start is not None:
@@ -163,6 +167,7 @@ def run_eval(
     else:
         stream = run_local(todo, cfg.workers)
     for rec in stream:
+        rec["code_revision"] = revision
         write_atomic(trial_path(out, rec["method"], rec["condition"], rec["trial"]), rec)
         records.append(rec)
         if on_record is not None:
@@ -174,6 +179,9 @@ def run_eval(
         "wall_s": time.perf_counter() - start,
         "backend": cfg.backend,
         "workers": cfg.workers,
+        "code_revision": revision,
+        # reused trials ran earlier, perhaps on other code: name every revision they came from
+        "reused_revisions": sorted({str(r.get("code_revision")) for r in done} - {str(revision)}),
     }
     order = {s.key: i for i, s in enumerate(specs)}
     records.sort(key=lambda r: order.get((r["method"], r["condition"], r["trial"]), 1 << 30))

@@ -257,7 +257,12 @@ def render(res: dict, info: dict, notes: list[str] | None = None) -> str:
         f"({', '.join(res['conditions'])}) x {res['trials_per_condition']} trials, paired seeds. "
         f"Wall time {info.get('wall_s', 0):.0f} s ({info.get('ran', 0)} trials run, "
         f"{info.get('reused', 0)} reused) on backend {info.get('backend')} with "
-        f"{info.get('workers')} workers.",
+        f"{info.get('workers')} workers. Code revision {info.get('code_revision') or 'unknown'}"
+        + (
+            f"; reused trials ran on {', '.join(info['reused_revisions'])}."
+            if info.get("reused_revisions")
+            else "."
+        ),
         "",
         f"Sources: '{PAPER_LABEL}' are the report's numbers; '{SIM_LABEL}' are this run's.",
         "",

@@ -37,6 +37,13 @@ class DatasetConfig(Strict):
         description="episodes held out for validation: the latest of each task condition in "
         "turn (on cycled conditions, the last N); None: one per condition, at least two",
     )
+    train_episodes: int | None = Field(
+        None,
+        ge=1,
+        description="train on only the first N of the episodes not held out, the earliest of "
+        "each task condition in turn (the held-out episodes stay the same): for success "
+        "against the number of demonstrations; None: all of them",
+    )
     state_features: list[str] = Field(
         default_factory=lambda: ["observation.state"],
         min_length=1,

@@ -505,5 +505,26 @@ def split_episodes(
     return [i for i in sorted(indices) if i not in held], sorted(val)
 
 
+def first_episodes(indices: Sequence[int], conditions: Sequence[str], count: int) -> list[int]:
+    """The first `count` episodes, taking the earliest of each condition in turn, so a subset
+    keeps the conditions balanced however the episodes were ordered when recorded."""
+    if count > len(indices):
+        raise ValueError(
+            f"dataset.train_episodes={count} but only {len(indices)} episodes are left for "
+            "training after the held-out ones"
+        )
+    groups: dict[str, list[int]] = {}
+    for i, cond in sorted(zip((int(i) for i in indices), conditions, strict=True)):
+        groups.setdefault(str(cond), []).append(i)
+    order = sorted(groups, key=lambda c: groups[c][0])
+    taken = [
+        groups[c][depth]
+        for depth in range(max(len(g) for g in groups.values()))
+        for c in order
+        if depth < len(groups[c])
+    ]
+    return sorted(taken[:count])
+
+
 def conditions_of(source: EpisodeSource, indices: Sequence[int]) -> list[str]:
     return [episode_condition(source, i) for i in indices]

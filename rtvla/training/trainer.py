@@ -37,6 +37,7 @@ from rtvla.training.data import (
     conditions_of,
     episode_indices,
     open_dataset,
+    first_episodes,
     split_episodes,
 )
 from rtvla.training.evaluate import sampled_action_mse, validation_loss
@@ -181,7 +182,12 @@ class Trainer:
         train_eps, val_eps = split_episodes(
             indices, conditions_of(self.source, indices), c.dataset.val_episodes
         )
+        if c.dataset.train_episodes is not None:
+            train_eps = first_episodes(
+                train_eps, conditions_of(self.source, train_eps), c.dataset.train_episodes
+            )
         self.held_out_episodes = val_eps
+        log.info("episodes", train=len(train_eps), held_out=len(val_eps))
         features = c.dataset.state_features
         aux = c.auxiliary.features if c.auxiliary else ()
         aux_target = c.auxiliary.target if c.auxiliary else "frame"
