@@ -11,8 +11,8 @@ import yaml
 
 from rtvla.cli.main import main
 from rtvla.config.loading import ConfigError
-from rtvla.evaluation.eval_config import EvalConfig
 from rtvla.evaluation.aggregate import aggregate
+from rtvla.evaluation.eval_config import EvalConfig
 from rtvla.evaluation.harness import run_eval, trial_path
 from rtvla.evaluation.report_md import render
 from rtvla.model.checkpoint import git_revision

@@ -36,8 +36,8 @@ from rtvla.training.data import (
     WindowSampler,
     conditions_of,
     episode_indices,
-    open_dataset,
     first_episodes,
+    open_dataset,
     split_episodes,
 )
 from rtvla.training.evaluate import sampled_action_mse, validation_loss
