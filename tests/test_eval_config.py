@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+from pathlib import Path
+
 import pytest
 from pydantic import ValidationError
 
@@ -76,6 +79,19 @@ def test_every_method_gets_the_same_seed_for_a_trial(tmp_path):
     assert all(len(v) == 1 for v in seeds.values())
     assert len({s.config_hash for s in specs}) == len(specs)
     assert config_hash(specs[0].raw) == specs[0].config_hash
+
+
+def test_the_hash_covers_the_contents_of_the_files_a_trial_names(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("policy.pt").write_bytes(b"weights v1")
+    raw = {"policy": {"params": {"checkpoint": "policy.pt"}}, "name": "x" * 5000, "seed": 3}
+    first = config_hash(raw)
+    assert config_hash(copy.deepcopy(raw)) == first
+    Path("policy.pt").write_bytes(b"weights v2")  # replaced under the same path
+    second = config_hash(raw)
+    assert second != first
+    Path("policy.pt").unlink()  # a missing file is a plain string (validation names it)
+    assert config_hash(raw) not in (first, second)
 
 
 def test_bad_eval_configs_name_the_problem():

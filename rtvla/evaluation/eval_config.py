@@ -203,10 +203,38 @@ def trial_raw(base_mc: dict[str, Any], seed: int) -> dict[str, Any]:
     return raw
 
 
-def config_hash(raw: dict[str, Any]) -> str:
-    """Identifies a trial's resolved run config: a kept record is reused only if it matches."""
-    text = json.dumps(raw, sort_keys=True, default=str)
+def config_hash(raw: dict[str, Any], digests: dict[str, str] | None = None) -> str:
+    """Identifies a trial's resolved run config and the contents of the files it names (a
+    checkpoint replaced under the same path is another trial): a kept record is reused only
+    if it matches. `digests` memoizes the file hashes over one plan (every trial names the
+    same checkpoints)."""
+    digests = {} if digests is None else digests
+    files = {}
+    for path in sorted(named_files(raw)):
+        if path not in digests:
+            digests[path] = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+        files[path] = digests[path]
+    text = json.dumps([raw, files], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def named_files(value: Any) -> set[str]:
+    """Every string in a config that names an existing file (relative to the working
+    directory, where the trial resolves it too)."""
+    if isinstance(value, dict):
+        return set().union(*(named_files(v) for v in value.values()))
+    if isinstance(value, list | tuple):
+        return set().union(*(named_files(v) for v in value))
+    if isinstance(value, str) and value and _is_file(value):
+        return {value}
+    return set()
+
+
+def _is_file(text: str) -> bool:
+    try:
+        return Path(text).is_file()
+    except (OSError, ValueError):  # not a path: too long, a NUL byte
+        return False
 
 
 def validate_all(cfg: EvalConfig, root: Path | None = None) -> dict[tuple[str, str], RunConfig]:

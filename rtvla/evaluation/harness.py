@@ -43,6 +43,7 @@ def trial_path(out: Path, method: str, condition: str, trial: int) -> Path:
 def plan(cfg: EvalConfig, out: Path, root: Path | None = None) -> list[TrialSpec]:
     """Every (method, condition, trial) of the config, trial-major so early results span all."""
     base = base_run(cfg, root)
+    digests: dict[str, str] = {}
     specs = []
     for t in range(cfg.trials):
         for ci, cond in enumerate(cfg.conditions):
@@ -58,7 +59,7 @@ def plan(cfg: EvalConfig, out: Path, root: Path | None = None) -> list[TrialSpec
                         t,
                         seed,
                         raw,
-                        config_hash(raw),
+                        config_hash(raw, digests),
                         str(trace.resolve()) if cfg.keep_traces else None,
                         str(Path.cwd()),
                     )
