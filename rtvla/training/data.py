@@ -469,6 +469,14 @@ class WindowSampler:
         return [self.batch(frames[i : i + batch_size]) for i in range(0, count, batch_size)]
 
 
+def by_condition(indices: Sequence[int], conditions: Sequence[str]) -> dict[str, list[int]]:
+    """Episode indices grouped by task condition, each group in index order."""
+    groups: dict[str, list[int]] = {}
+    for i, cond in sorted(zip((int(i) for i in indices), conditions, strict=True)):
+        groups.setdefault(str(cond), []).append(i)
+    return groups
+
+
 def split_episodes(
     indices: Sequence[int], conditions: Sequence[str], val_episodes: int | None
 ) -> tuple[list[int], list[int]]:
@@ -483,9 +491,7 @@ def split_episodes(
         raise ValueError("the dataset has no episodes")
     if len(conditions) != len(indices):
         raise ValueError(f"{len(conditions)} conditions for {len(indices)} episodes")
-    groups: dict[str, list[int]] = {}
-    for i, cond in sorted(zip(indices, conditions, strict=True)):
-        groups.setdefault(str(cond), []).append(i)
+    groups = by_condition(indices, conditions)
     if val_episodes is None:
         val_episodes = max(2, len(groups))
     if val_episodes >= len(indices):
@@ -513,9 +519,7 @@ def first_episodes(indices: Sequence[int], conditions: Sequence[str], count: int
             f"dataset.train_episodes={count} but only {len(indices)} episodes are left for "
             "training after the held-out ones"
         )
-    groups: dict[str, list[int]] = {}
-    for i, cond in sorted(zip((int(i) for i in indices), conditions, strict=True)):
-        groups.setdefault(str(cond), []).append(i)
+    groups = by_condition(indices, conditions)
     order = sorted(groups, key=lambda c: groups[c][0])
     taken = [
         groups[c][depth]

@@ -179,12 +179,13 @@ class Trainer:
             for label, ref in sampler_labels(c.validation.samplers).items()
         }
         indices = episode_indices(self.source)
+        conditions = dict(zip(indices, conditions_of(self.source, indices), strict=True))
         train_eps, val_eps = split_episodes(
-            indices, conditions_of(self.source, indices), c.dataset.val_episodes
+            indices, list(conditions.values()), c.dataset.val_episodes
         )
         if c.dataset.train_episodes is not None:
             train_eps = first_episodes(
-                train_eps, conditions_of(self.source, train_eps), c.dataset.train_episodes
+                train_eps, [conditions[i] for i in train_eps], c.dataset.train_episodes
             )
         self.held_out_episodes = val_eps
         log.info("episodes", train=len(train_eps), held_out=len(val_eps))
