@@ -519,13 +519,12 @@ def first_episodes(indices: Sequence[int], conditions: Sequence[str], count: int
             f"dataset.train_episodes={count} but only {len(indices)} episodes are left for "
             "training after the held-out ones"
         )
-    groups = by_condition(indices, conditions)
-    order = sorted(groups, key=lambda c: groups[c][0])
+    groups = by_condition(indices, conditions)  # in order of each condition's first episode
     taken = [
-        groups[c][depth]
+        group[depth]
         for depth in range(max(len(g) for g in groups.values()))
-        for c in order
-        if depth < len(groups[c])
+        for group in groups.values()
+        if depth < len(group)
     ]
     return sorted(taken[:count])
 
