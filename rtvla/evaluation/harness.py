@@ -182,7 +182,9 @@ def run_eval(
         "workers": cfg.workers,
         "code_revision": revision,
         # reused trials ran earlier, perhaps on other code: name every revision they came from
-        "reused_revisions": sorted({str(r.get("code_revision")) for r in done} - {str(revision)}),
+        "reused_revisions": sorted(
+            {r.get("code_revision") or "unknown" for r in done} - {revision or "unknown"}
+        ),
     }
     order = {s.key: i for i, s in enumerate(specs)}
     records.sort(key=lambda r: order.get((r["method"], r["condition"], r["trial"]), 1 << 30))
